@@ -1,0 +1,1 @@
+"""Numerical back-ends for small QPs, independent of `coord` (filled in by the solvers issue)."""
