@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 import shapely
 from scipy.spatial import cKDTree
@@ -181,10 +182,21 @@ class PolygonSet:
 
     def world_edges(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Edge endpoints (N, E, 2) of every polygon posed at poses (N, 3)."""
-        r = rotation(poses[:, 2])  # (N, 2, 2)
-        t = poses[:, None, :2]
-        return (np.einsum("nij,nej->nei", r, self.body_a) + t,
-                np.einsum("nij,nej->nei", r, self.body_b) + t)
+        poses = np.ascontiguousarray(poses, dtype=np.float64)
+        return _pose_points(self.body_a, poses), _pose_points(self.body_b, poses)
+
+
+@numba.njit(cache=True, nogil=True)
+def _pose_points(body: np.ndarray, poses: np.ndarray) -> np.ndarray:  # pragma: no cover
+    """Points (N, E, 2), E per robot, from body to world frame under poses (N, 3)."""
+    out = np.empty_like(body)
+    for i in range(body.shape[0]):
+        c, s = np.cos(poses[i, 2]), np.sin(poses[i, 2])
+        for e in range(body.shape[1]):
+            x, y = body[i, e, 0], body[i, e, 1]
+            out[i, e, 0] = c * x - s * y + poses[i, 0]
+            out[i, e, 1] = s * x + c * y + poses[i, 1]
+    return out
 
 
 @dataclass(frozen=True)
@@ -197,29 +209,57 @@ class PointQuery:
     inside: np.ndarray    # (R,) bool, the point lies inside the polygon
 
 
-def closest_points(points: np.ndarray, edges_a: np.ndarray, edges_b: np.ndarray) -> PointQuery:
-    """Closest boundary point, distance, outward normal of each point (R, 2) to its own polygon
-    given by edge endpoints (R, E, 2)."""
-    ab = edges_b - edges_a
-    ap = points[:, None, :] - edges_a
-    den = np.maximum(np.einsum("rei,rei->re", ab, ab), _TINY)
-    t = np.clip(np.einsum("rei,rei->re", ap, ab) / den, 0.0, 1.0)
-    diff = ap - t[..., None] * ab
-    d2 = np.einsum("rei,rei->re", diff, diff)
-    j = np.argmin(d2, axis=1)
-    rows = np.arange(len(points))
-    dist = np.sqrt(d2[rows, j])
-    closest = points - diff[rows, j]
-    # crossing number: edges whose y-span straddles the point, crossed to the right of it
-    ya, yb = edges_a[..., 1], edges_b[..., 1]
-    py = points[:, None, 1]
-    straddle = (ya > py) != (yb > py)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        x_cross = edges_a[..., 0] + (py - ya) * ab[..., 0] / np.where(straddle, ab[..., 1], 1.0)
-    inside = (np.count_nonzero(straddle & (x_cross > points[:, None, 0]), axis=1) % 2) == 1
-    normal = diff[rows, j] / np.maximum(dist, _TINY)[:, None]
-    normal[inside] *= -1.0
+def closest_points(points: np.ndarray, polygon: np.ndarray, edges_a: np.ndarray,
+                   edges_b: np.ndarray) -> PointQuery:
+    """Closest boundary point, distance, outward normal and inside flag of each point (R, 2)
+    to the posed polygon `polygon[r]`, whose edges are `edges_a/b[polygon[r]]` (N, E, 2)."""
+    r = len(points)
+    dist, closest, normal = np.empty(r), np.empty((r, 2)), np.empty((r, 2))
+    inside = np.empty(r, dtype=np.bool_)
+    _closest_many(np.ascontiguousarray(points, dtype=np.float64),
+                  np.ascontiguousarray(polygon, dtype=np.int64),
+                  np.ascontiguousarray(edges_a), np.ascontiguousarray(edges_b),
+                  dist, closest, normal, inside)
     return PointQuery(dist, closest, normal, inside)
+
+
+@numba.njit(cache=True, nogil=True)
+def point_to_polygon(px: float, py: float, ea: np.ndarray, eb: np.ndarray):
+    """(distance, closest x, closest y, inside) of point (px, py) to the polygon with edges
+    ea, eb (E, 2): nearest point over all segments, and the crossing number of a ray toward +x
+    for the inside test (zero-length padding edges count for neither)."""
+    best, bx, by = np.inf, 0.0, 0.0
+    crossings = 0
+    for e in range(ea.shape[0]):
+        ax, ay, qx, qy = ea[e, 0], ea[e, 1], eb[e, 0], eb[e, 1]
+        ux, uy = qx - ax, qy - ay
+        den = ux * ux + uy * uy
+        t = 0.0
+        if den > _TINY:
+            t = min(max(((px - ax) * ux + (py - ay) * uy) / den, 0.0), 1.0)
+        cx, cy = ax + t * ux, ay + t * uy
+        d2 = (px - cx) ** 2 + (py - cy) ** 2
+        if d2 < best:
+            best, bx, by = d2, cx, cy
+        if (ay > py) != (qy > py) and ax + (py - ay) * ux / uy > px:
+            crossings += 1
+    return np.sqrt(best), bx, by, crossings % 2 == 1
+
+
+@numba.njit(cache=True, nogil=True)
+def outward_normal(px: float, py: float, cx: float, cy: float, d: float, inside: bool):
+    """Unit normal from the closest boundary point toward the outside, through (px, py)."""
+    inv = (-1.0 if inside else 1.0) / max(d, _TINY)
+    return (px - cx) * inv, (py - cy) * inv
+
+
+@numba.njit(cache=True, nogil=True)
+def _closest_many(points, polygon, ea, eb, dist, closest, normal, inside):  # pragma: no cover
+    for r in range(points.shape[0]):
+        px, py, k = points[r, 0], points[r, 1], polygon[r]
+        d, cx, cy, ins = point_to_polygon(px, py, ea[k], eb[k])
+        dist[r], closest[r, 0], closest[r, 1], inside[r] = d, cx, cy, ins
+        normal[r, 0], normal[r, 1] = outward_normal(px, py, cx, cy, d, ins)
 
 
 def candidate_pairs(centres: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:

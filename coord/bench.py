@@ -1,0 +1,78 @@
+"""Controller time per iteration on the paper's scenarios and on larger hexagon lattices.
+
+Each case runs the controller in closed loop (world stepped, no collision checks) for a fixed
+number of steps from a seeded start and reports the controller's seconds per iteration, for
+all robots together (as the paper's Time Per Iteration).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from coord import scenario as scenarios
+from coord.controllers import make_controller
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+# The paper's public code measured on this 2-core machine (FACTS.md), seconds per iteration.
+PAPER_CODE_TPI = {"antipodal_10": (0.24, 0.34), "hexagons_19": (0.55, 0.93)}
+
+
+@dataclass(frozen=True)
+class Case:
+    name: str
+    scenario: str
+    overrides: dict[str, Any]
+
+
+CASES = (
+    Case("antipodal_10", "antipodal.toml", {"radius": 0.9}),
+    Case("hexagons_19", "dense_hexagons.toml", {"radius": 0.4}),
+    Case("lattice_50", "dense_hexagons.toml", {"radius": 0.4, "n_robots": 50, "grid": 8}),
+    Case("lattice_100", "dense_hexagons.toml", {"radius": 0.4, "n_robots": 100, "grid": 10}),
+    Case("lattice_200", "dense_hexagons.toml", {"radius": 0.4, "n_robots": 200, "grid": 15}),
+)
+
+
+def time_case(case: Case, method: str = "vpfm", steps: int = 300, seed: int = 0,
+              overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Seconds per controller call over `steps` closed-loop steps (after one warm-up call)."""
+    sc = scenarios.load(SCENARIOS / case.scenario, case.overrides)
+    rng = np.random.default_rng(seed)
+    world = scenarios.build(sc, rng)
+    ctrl = make_controller(method, overrides)
+    ctrl.reset(world, rng)
+    ctrl.command(world, 0.0)  # loads compiled kernels
+    times = np.empty(steps)
+    for k in range(steps):
+        t0 = time.perf_counter()
+        cmd = ctrl.command(world, k * sc.dt)
+        times[k] = time.perf_counter() - t0
+        world.step(cmd.velocities, sc.dt)
+    row = {"case": case.name, "method": method, "n_robots": world.n, "steps": steps,
+           "tpi_median_s": float(np.median(times)), "tpi_mean_s": float(times.mean()),
+           "tpi_p95_s": float(np.percentile(times, 95))}
+    if case.name in PAPER_CODE_TPI:
+        lo, hi = PAPER_CODE_TPI[case.name]
+        row["speedup_vs_paper_code"] = [lo / row["tpi_median_s"], hi / row["tpi_median_s"]]
+    return row
+
+
+def run(methods: list[str], steps: int = 300) -> list[dict[str, Any]]:
+    return [time_case(case, m, steps) for m in methods for case in CASES]
+
+
+def format_rows(rows: list[dict[str, Any]]) -> str:
+    lines = [f"{'case':<14}{'method':<12}{'N':>5}{'median ms':>11}{'p95 ms':>9}{'ms/robot':>10}"
+             "  vs paper's code"]
+    for r in rows:
+        vs = r.get("speedup_vs_paper_code")
+        lines.append(f"{r['case']:<14}{r['method']:<12}{r['n_robots']:>5}"
+                     f"{1e3 * r['tpi_median_s']:>11.3f}{1e3 * r['tpi_p95_s']:>9.3f}"
+                     f"{1e3 * r['tpi_median_s'] / r['n_robots']:>10.4f}"
+                     + (f"  {vs[0]:.0f}-{vs[1]:.0f}x faster" if vs else ""))
+    return "\n".join(lines)

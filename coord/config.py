@@ -1,0 +1,167 @@
+"""Typed, strict construction of frozen config dataclasses from TOML tables and `--set` strings.
+
+Every key must be a field of the dataclass, every value must have the field's type, and the
+dataclass's `check()` (if any) rejects impossible values; errors name the file and the key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+import types
+import typing
+from pathlib import Path
+from typing import Any, TypeVar
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+from coord.errors import CoordError
+
+T = TypeVar("T")
+
+
+def read_toml(path: str | Path) -> dict:
+    """Read a TOML file; a missing or malformed file is a CoordError naming it."""
+    path = Path(path)
+    try:
+        with path.open("rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise CoordError("no such file", file=str(path)) from None
+    except IsADirectoryError:
+        raise CoordError("is a directory, not a TOML file", file=str(path)) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise CoordError(f"malformed TOML ({exc})", file=str(path)) from None
+
+
+def parse_value(text: str) -> Any:
+    """Parse a `--set` value as a TOML literal (number, bool, string, list); bare words are strings."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def parse_assignments(items: list[str] | None) -> dict[str, Any]:
+    """`["key=value", ...]` to a dict; a malformed item is a CoordError."""
+    out: dict[str, Any] = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise CoordError(f"expected KEY=VALUE, got {item!r}", field="--set")
+        out[key.strip()] = parse_value(value.strip())
+    return out
+
+
+def _coerce(value: Any, hint: Any, *, file: str | None, field: str) -> Any:
+    """Check `value` against the type hint and convert ints to floats where floats are wanted."""
+    def fail() -> typing.NoReturn:
+        raise CoordError(f"expected {_describe(hint)}, got {value!r}", file=file, field=field)
+
+    origin = typing.get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        for arm in typing.get_args(hint):
+            try:
+                return _coerce(value, arm, file=file, field=field)
+            except CoordError:
+                continue
+        fail()
+    if hint is type(None):
+        if value is None:
+            return None
+        fail()
+    if origin is typing.Literal:
+        if value in typing.get_args(hint):
+            return value
+        fail()
+    if origin is dict:
+        if not isinstance(value, dict):
+            fail()
+        k_hint, v_hint = typing.get_args(hint)
+        return {_coerce(k, k_hint, file=file, field=field):
+                _coerce(v, v_hint, file=file, field=f"{field}.{k}") for k, v in value.items()}
+    if origin in (tuple, list):
+        if not isinstance(value, (list, tuple)):
+            fail()
+        args = typing.get_args(hint)
+        if origin is tuple and len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(v, args[0], file=file, field=field) for v in value)
+        if origin is tuple:
+            if len(value) != len(args):
+                fail()
+            return tuple(_coerce(v, a, file=file, field=field) for v, a in zip(value, args))
+        return [_coerce(v, args[0], file=file, field=field) for v in value]
+    if hint is bool:
+        if isinstance(value, bool):
+            return value
+        fail()
+    if hint is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+        fail()
+    if hint is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+        fail()
+    if hint is str:
+        if isinstance(value, str):
+            return value
+        fail()
+    if hint is Any:
+        return value
+    raise TypeError(f"unsupported config type {hint!r} for {field}")  # a programming error
+
+
+def _describe(hint: Any) -> str:
+    origin = typing.get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        return " or ".join(_describe(a) for a in typing.get_args(hint))
+    if origin is typing.Literal:
+        return "one of " + ", ".join(repr(a) for a in typing.get_args(hint))
+    if origin is tuple:
+        args = typing.get_args(hint)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return f"a list of {_describe(args[0])}"
+        return f"a list of {len(args)} values ({', '.join(_describe(a) for a in args)})"
+    if origin is list:
+        return f"a list of {_describe(typing.get_args(hint)[0])}"
+    if origin is dict:
+        return "a table"
+    return {float: "a number", int: "an integer", bool: "true or false", str: "a string"}.get(
+        hint, "nothing" if hint is type(None) else str(hint))
+
+
+def field_names(cls: type) -> list[str]:
+    return [f.name for f in dataclasses.fields(cls)]
+
+
+def build(cls: type[T], data: dict[str, Any], *, file: str | None = None,
+          base: T | None = None) -> T:
+    """Build `cls` from `data` (on top of `base` if given); unknown or missing keys are errors."""
+    hints = typing.get_type_hints(cls)
+    known = field_names(cls)
+    for key in data:
+        if key not in hints or key not in known:
+            raise CoordError(f"unknown key (known: {', '.join(known)})", file=file, field=key)
+    values = {k: _coerce(v, hints[k], file=file, field=k) for k, v in data.items()}
+    if base is not None:
+        obj = dataclasses.replace(base, **values)
+    else:
+        missing = [f.name for f in dataclasses.fields(cls) if f.name not in values
+                   and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
+        if missing:
+            raise CoordError("missing key", file=file, field=", ".join(missing))
+        obj = cls(**values)
+    check = getattr(obj, "check", None)
+    if check is not None:
+        for name, problem in check():
+            raise CoordError(problem, file=file, field=name)
+    return obj
+
+
+def as_dict(obj: Any) -> dict[str, Any]:
+    """A config dataclass as a plain JSON-friendly dict."""
+    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(obj).items()}

@@ -1,0 +1,74 @@
+"""The controller protocol, the command a controller returns, and the registry of methods."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable, Protocol
+
+import numpy as np
+
+from coord import config
+from coord.errors import CoordError
+from coord.world import World
+
+
+@dataclass
+class StepInfo:
+    """What a controller reports about one step besides velocities (solver statuses, timings)."""
+
+    solver_calls: list[dict[str, Any]] = field(default_factory=list)
+    fallbacks: int = 0
+
+
+@dataclass
+class Command:
+    """World-frame velocities (N, 3) = (vx, vy, omega) of every robot's reference point."""
+
+    velocities: np.ndarray
+    info: StepInfo = field(default_factory=StepInfo)
+
+
+class Controller(Protocol):
+    """A decentralized method: each robot uses only what it senses and what neighbours share."""
+
+    name: str
+
+    def reset(self, world: World, rng: np.random.Generator) -> None: ...
+
+    def command(self, world: World, t: float) -> Command: ...
+
+
+_REGISTRY: dict[str, tuple[Callable[..., Controller], type]] = {}
+
+
+def register(name: str, config_cls: type) -> Callable[[type], type]:
+    """Class decorator: make a controller available by `name`; duplicates are refused."""
+    def deco(cls: type) -> type:
+        if name in _REGISTRY:
+            raise ValueError(f"controller {name!r} is already registered")
+        _REGISTRY[name] = (cls, config_cls)
+        cls.name = name
+        return cls
+    return deco
+
+
+def known() -> list[str]:
+    return sorted(_REGISTRY)
+
+
+def config_class(name: str) -> type:
+    return _lookup(name)[1]
+
+
+def _lookup(name: str) -> tuple[Callable[..., Controller], type]:
+    if name not in _REGISTRY:
+        raise CoordError(f"unknown method {name!r} (known: {', '.join(known())})", field="method")
+    return _REGISTRY[name]
+
+
+def make_controller(name: str, overrides: dict[str, Any] | None = None,
+                    *, source: str | None = None) -> Controller:
+    """A controller by name, its config dataclass built from defaults plus `overrides`."""
+    cls, cfg_cls = _lookup(name)
+    cfg = config.build(cfg_cls, overrides or {}, file=source, base=cfg_cls())
+    return cls(cfg)

@@ -1,0 +1,125 @@
+"""The control-point loop shared by the dynamical-system controllers (VPFM and its baselines).
+
+For every (control point, sensed neighbour) row it evaluates the equations of `coord.fields`
+and reduces them per control point: the modulated attraction averaged by the dynamic weights
+(7), the largest repulsion (10)-(12), their sum (13) and the fusion weight (14). What differs
+between the methods is a switch here (`Switches`), not a copy of the math.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numba
+import numpy as np
+
+from coord.fields import (attraction, dynamic_weight, eigenvalues, gamma_buffer,
+                          modulated_attraction, repulsion_range, repulsion_speed,
+                          repulsion_strength, rigid_velocity)
+from coord.proximity import Proximity
+from coord.world import World
+
+_MIN_DISTANCE = 1e-9  # d = 0 is a collision (paper Sec. III-D); keeps Gamma - 1 positive
+
+# how a control point combines the attraction modulated by each neighbour
+COMBINE = {"linear": 0, "angle": 1}
+# which neighbour's repulsion a control point takes
+REPULSION_FROM = {"largest": 0, "nearest": 1}
+# what part of the neighbour's point velocity enters (2)
+NEIGHBOR_VELOCITY = {"full": 0, "approaching_normal": 1}
+
+
+class Switches(NamedTuple):
+    """Numeric switches of the kernel (see the controllers' config dataclasses)."""
+
+    modulation: bool          # modulate the attraction (2)-(8)
+    repulsion: bool           # add the regulated repulsion (10)-(13)
+    c_n: float
+    c_e: float
+    beta: float
+    no_tail_effect: bool      # lambda_n = 1 where the point moves away from the neighbour
+    modulation_cutoff: float  # modulate only from rows with Gamma < cutoff (inf: all)
+    radial_basis: bool        # tangent of E from the radial direction x - x_k,ref
+    neighbor_velocity: int    # NEIGHBOR_VELOCITY
+    combine: int              # COMBINE
+    repulsion_from: int       # REPULSION_FROM
+
+
+def point_velocities(world: World, prox: Proximity, attractors: np.ndarray,
+                     sw: Switches) -> tuple[np.ndarray, np.ndarray]:
+    """Desired velocity (13) and fusion weight (14) of every control point; points of robots
+    that sense nobody keep their attraction (1) and weight 1 (W = I)."""
+    d_hat = np.hypot(world.poses[:, 0] - world.targets[:, 0],
+                     world.poses[:, 1] - world.targets[:, 1])  # shared by local communication
+    return _kernel(prox.points, attractors, prox.point, prox.robot, prox.neighbor,
+                   prox.distance, prox.normal, world.poses, world.velocities, world.buffer,
+                   world.sensing_radius, d_hat, *sw)
+
+
+@numba.njit(cache=True, nogil=True)
+def _kernel(points, attractors, point, robot, nbr, dist, normal, poses, vel, buffer, r_sen,
+            d_hat, modulation, repulsion, c_n, c_e, beta, no_tail_effect, cutoff, radial_basis,
+            neighbor_velocity, combine, repulsion_from):  # pragma: no cover
+    n_pts = points.shape[0]
+    f = np.empty((n_pts, 2))
+    for p in range(n_pts):
+        f[p, 0], f[p, 1] = attraction(points[p, 0], points[p, 1],
+                                      attractors[p, 0], attractors[p, 1])  # (1)
+    w_sum = np.zeros(n_pts)
+    acc = np.zeros((n_pts, 3))  # linear: sum w v; angle: sum w angle, sum w |v|
+    weight = np.zeros(n_pts)
+    rep = np.zeros((n_pts, 2))
+    rep_key = np.full(n_pts, -np.inf)
+    for r in range(len(point)):
+        p, i, k = point[r], robot[r], nbr[r]
+        x, y = points[p, 0], points[p, 1]
+        nx, ny = normal[r, 0], normal[r, 1]
+        d = max(dist[r], _MIN_DISTANCE)
+        g = gamma_buffer(d, buffer[k], beta)  # (9)
+        w = dynamic_weight(g, r_sen[i])  # (8)
+        weight[p] = max(weight[p], w)  # (14)
+        fx, fy = f[p, 0], f[p, 1]
+        if modulation and g < cutoff:
+            ox, oy = x - poses[k, 0], y - poses[k, 1]
+            ux, uy = rigid_velocity(vel[k, 0], vel[k, 1], vel[k, 2], ox, oy)  # (3)
+            if neighbor_velocity == 1:
+                s = max(ux * nx + uy * ny, 0.0)
+                ux, uy = s * nx, s * ny
+            lam_n, lam_e = eigenvalues(g, c_n, c_e)  # (6)
+            if no_tail_effect and (fx - ux) * nx + (fy - uy) * ny > 0.0:
+                lam_n = 1.0
+            ex, ey = -ny, nx  # (5)
+            if radial_basis:
+                norm = max(np.hypot(ox, oy), 1e-12)
+                ex, ey = -oy / norm, ox / norm
+            vx, vy = modulated_attraction(fx, fy, ux, uy, nx, ny, ex, ey, lam_n, lam_e)  # (2)
+            w_sum[p] += w
+            if combine == 0:  # (7)
+                acc[p, 0] += w * vx
+                acc[p, 1] += w * vy
+            else:
+                acc[p, 0] += w * np.arctan2(fx * vy - fy * vx, fx * vx + fy * vy)
+                acc[p, 1] += w * np.hypot(vx, vy)
+        if repulsion:
+            reach = repulsion_range(d_hat[k], buffer[k], r_sen[k], beta)  # (11)
+            delta = repulsion_strength(d_hat[k], buffer[k], r_sen[k])  # (12)
+            s = repulsion_speed(g, delta, r_sen[k], reach)  # (10)
+            key = s if repulsion_from == 0 else -d
+            if key > rep_key[p]:
+                rep_key[p] = key
+                rep[p, 0], rep[p, 1] = s * nx, s * ny
+    xdot = np.empty((n_pts, 2))
+    for p in range(n_pts):
+        vx, vy = f[p, 0], f[p, 1]
+        if w_sum[p] > 0.0:
+            if combine == 0:
+                vx, vy = acc[p, 0] / w_sum[p], acc[p, 1] / w_sum[p]
+            else:
+                a, mag = acc[p, 0] / w_sum[p], acc[p, 1] / w_sum[p]
+                fn = max(np.hypot(vx, vy), 1e-12)
+                c, s = np.cos(a), np.sin(a)
+                vx, vy = mag * (c * f[p, 0] - s * f[p, 1]) / fn, mag * (s * f[p, 0] + c * f[p, 1]) / fn
+        xdot[p, 0], xdot[p, 1] = vx + rep[p, 0], vy + rep[p, 1]  # (13)
+        if weight[p] == 0.0:
+            weight[p] = 1.0
+    return xdot, weight

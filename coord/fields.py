@@ -1,0 +1,116 @@
+"""The dynamical-system math shared by VPFM and its DS baselines, one function per equation.
+
+Each function is a numba-compiled scalar function (callable from Python too, as in the tests);
+`coord.ds_kernel` loops them over every (control point, neighbour) row. Vectors are passed as
+their x, y components. Equation numbers refer to the VPFM paper (Tang et al.).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+jit = numba.njit(cache=True, nogil=True, inline="always")
+
+
+@jit
+def attraction(x: float, y: float, hx: float, hy: float):
+    """f(x) = -(x - x_hat), the linear attractive system (1)."""
+    return hx - x, hy - y
+
+
+@jit
+def rigid_velocity(vx: float, vy: float, omega: float, ox: float, oy: float):
+    """Velocity of a body point at offset (ox, oy) from the reference: v + omega x o (3)(15)."""
+    return vx - omega * oy, vy + omega * ox
+
+
+@jit
+def gamma_buffer(d: float, b: float, beta: float) -> float:
+    """Distance function with buffer region Gamma_k(d_k) (9)."""
+    return beta * d + 1.0 if d < b else d + (beta - 1.0) * b + 1.0
+
+
+@jit
+def eigenvalues(gamma: float, c_n: float, c_e: float):
+    """lambda_n = 1 - c_n / Gamma, lambda_e = 1 + c_e / Gamma (6)."""
+    return 1.0 - c_n / gamma, 1.0 + c_e / gamma
+
+
+@jit
+def modulate(vx: float, vy: float, nx: float, ny: float, ex: float, ey: float,
+             lam_n: float, lam_e: float):
+    """M v with M = E D E^-1 and E = [n e] (4)(5); for a non-orthogonal basis E^-1 is the true
+    inverse (with the orthonormal e = n turned by +90 deg it is E^T)."""
+    det = nx * ey - ny * ex
+    a = (vx * ey - vy * ex) / det  # E^-1 v: coordinate along n
+    c = (nx * vy - ny * vx) / det  # ... and along e
+    return lam_n * a * nx + lam_e * c * ex, lam_n * a * ny + lam_e * c * ey
+
+
+@jit
+def modulated_attraction(fx: float, fy: float, ux: float, uy: float, nx: float, ny: float,
+                         ex: float, ey: float, lam_n: float, lam_e: float):
+    """v_k,att = M_k (f - xdot_k) + xdot_k, the attraction modulated by neighbour k (2)."""
+    mx, my = modulate(fx - ux, fy - uy, nx, ny, ex, ey, lam_n, lam_e)
+    return mx + ux, my + uy
+
+
+@jit
+def dynamic_weight(gamma: float, r_sen: float) -> float:
+    """w~_k = r_i,sen / (Gamma_k - 1) (8)."""
+    return r_sen / (gamma - 1.0)
+
+
+@jit
+def repulsion_range(d_hat_ref: float, b: float, r_sen: float, beta: float) -> float:
+    """gamma_k(d_hat_k,ref): repulsion range of R_k, shrinking to its buffer near its goal (11)."""
+    return r_sen + 1.0 if d_hat_ref > b else beta * b + 1.0
+
+
+@jit
+def repulsion_strength(d_hat_ref: float, b: float, r_sen: float) -> float:
+    """delta_k(d_hat_k,ref): repulsion strength regulator of R_k (12)."""
+    if d_hat_ref > r_sen:
+        return 1.0
+    if d_hat_ref >= b:
+        return d_hat_ref / r_sen
+    return b / r_sen
+
+
+@jit
+def repulsion_speed(gamma: float, delta: float, r_sen_k: float, gamma_range: float) -> float:
+    """|v_k,rep| = delta_k / (r_k,sen (Gamma_k - 1)) along n_k (10), zero unless Gamma_k < gamma_k."""
+    return delta / (r_sen_k * (gamma - 1.0)) if gamma < gamma_range else 0.0
+
+
+@numba.njit(cache=True, nogil=True)
+def rigid_body_wls(points: np.ndarray, owner: np.ndarray, ref: np.ndarray, velocity: np.ndarray,
+                   weight: np.ndarray, n: int) -> np.ndarray:
+    """xi_i = (vx, vy, omega) of every robot from (W A) xi = W b in the least-squares sense
+    (14)-(18): A_j = [[1, 0, -ry], [0, 1, rx]] (16), r = x_j - x_ref, b_j the desired velocity
+    of control point j, W = diag(w_j, w_j). Weights are normalized per robot by their maximum
+    (the solution is unchanged) before the normal equations A^T W^2 A xi = A^T W^2 b."""
+    wmax = np.zeros(n)
+    for j in range(len(owner)):
+        wmax[owner[j]] = max(wmax[owner[j]], weight[j])
+    h = np.zeros((n, 3, 3))
+    g = np.zeros((n, 3))
+    for j in range(len(owner)):
+        i = owner[j]
+        w2 = (weight[j] / wmax[i]) ** 2
+        rx, ry = points[j, 0] - ref[i, 0], points[j, 1] - ref[i, 1]
+        bx, by = velocity[j, 0], velocity[j, 1]
+        h[i, 0, 0] += w2
+        h[i, 0, 2] -= w2 * ry
+        h[i, 1, 2] += w2 * rx
+        h[i, 2, 2] += w2 * (rx * rx + ry * ry)
+        g[i, 0] += w2 * bx
+        g[i, 1] += w2 * by
+        g[i, 2] += w2 * (rx * by - ry * bx)
+    xi = np.empty((n, 3))
+    for i in range(n):
+        h[i, 1, 1] = h[i, 0, 0]
+        h[i, 2, 0], h[i, 2, 1] = h[i, 0, 2], h[i, 1, 2]
+        xi[i] = np.linalg.solve(h[i], g[i])
+    return xi

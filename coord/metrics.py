@@ -1,0 +1,156 @@
+"""Per-episode metrics and the paper's aggregate statistics (Sec. IV-A).
+
+Conventions (the caller must follow them):
+
+* ``first_arrival_step[i]`` is the 0-based index of the simulation step after whose
+  integration robot ``i`` was first at its target (``-1``: never).  The state after step
+  ``k`` is at time ``(k + 1) * dt``, so the makespan is ``(max_i first_arrival_step + 1) * dt``.
+* ``dist_ratio`` is a plain ratio (1.23 means 123 %); the report shows it in percent.
+* Standard deviations are sample deviations (``ddof=1``) when there are at least two values,
+  otherwise 0.0.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from scipy.stats import norm
+
+from coord.errors import CoordError
+
+OUTCOMES: tuple[str, ...] = ("converged", "collision", "deadlock")
+RECORD_KEYS: tuple[str, ...] = (
+    "outcome", "robot_convergence", "t_conv_s", "dist_ratio", "tpi_s", "tpi_std_s",
+    "steps", "min_clearance_m", "makespan_s",
+)
+_STRAIGHT_EPS = 1e-9
+
+
+def _as_1d(name: str, value: Any, n: int | None, dtype: Any = float) -> np.ndarray:
+    arr = np.asarray(value, dtype=dtype).reshape(-1)
+    if n is not None and arr.shape[0] != n:
+        raise ValueError(f"{name} has {arr.shape[0]} entries, expected {n}")
+    return arr
+
+
+def _float_or_none(x: float) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def episode_metrics(
+    *,
+    outcome: str,
+    steps: int,
+    dt: float,
+    converged_final: np.ndarray,
+    path_length: np.ndarray,
+    straight_distance: np.ndarray,
+    first_arrival_step: np.ndarray,
+    controller_seconds: np.ndarray,
+    min_clearance: float,
+) -> dict[str, Any]:
+    """Return the JSON-serializable record of one episode (keys: ``RECORD_KEYS``).
+
+    ``t_conv_s`` and ``dist_ratio`` are None unless the outcome is "converged";
+    ``makespan_s`` is None if some robot never arrived; ``tpi_s`` is None for zero steps;
+    ``min_clearance_m`` is None if not finite (e.g. a single robot).
+    """
+    if outcome not in OUTCOMES:
+        raise CoordError(f"unknown outcome {outcome!r}; expected one of {', '.join(OUTCOMES)}",
+                         field="outcome")
+    conv = _as_1d("converged_final", converged_final, None, bool)
+    n = conv.shape[0]
+    path = _as_1d("path_length", path_length, n)
+    straight = _as_1d("straight_distance", straight_distance, n)
+    arrival = _as_1d("first_arrival_step", first_arrival_step, n, np.int64)
+    secs = _as_1d("controller_seconds", controller_seconds, None)
+    converged = outcome == "converged"
+
+    dist_ratio = None
+    if converged:
+        moving = straight >= _STRAIGHT_EPS
+        if moving.any():
+            dist_ratio = float(np.mean(path[moving] / straight[moving]))
+    makespan = None
+    if n and bool(np.all(arrival >= 0)):
+        makespan = float((int(arrival.max()) + 1) * dt)
+    return {
+        "outcome": outcome,
+        "robot_convergence": float(conv.mean()) if n else 0.0,
+        "t_conv_s": float(steps * dt) if converged else None,
+        "dist_ratio": dist_ratio,
+        "tpi_s": float(secs.mean()) if secs.size else None,
+        "tpi_std_s": float(secs.std(ddof=1)) if secs.size > 1 else (0.0 if secs.size else None),
+        "steps": int(steps),
+        "min_clearance_m": _float_or_none(min_clearance),
+        "makespan_s": makespan,
+    }
+
+
+def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval for ``k`` successes out of ``n`` trials (``n > 0``)."""
+    if n <= 0 or not 0 <= k <= n:
+        raise ValueError(f"need 0 <= k <= n and n > 0, got k={k}, n={n}")
+    z = float(norm.ppf(0.5 + confidence / 2.0))
+    p = k / n
+    z2n = z * z / n
+    denom = 1.0 + z2n
+    center = (p + z2n / 2.0) / denom
+    half = z / denom * math.sqrt(p * (1.0 - p) / n + z * z / (4.0 * n * n))
+    lo = 0.0 if k == 0 else max(0.0, center - half)  # exact bounds at the extremes
+    hi = 1.0 if k == n else min(1.0, center + half)
+    return lo, hi
+
+
+def mean_std(values: list[float]) -> list[float] | None:
+    """``[mean, std]`` (sample std, ddof=1; 0.0 for one value) or None for no values."""
+    if not values:
+        return None
+    arr = np.asarray(values, dtype=float)
+    std = float(arr.std(ddof=1)) if arr.size > 1 else 0.0
+    return [float(arr.mean()), std]
+
+
+def _defined(records: list[dict[str, Any]], key: str) -> list[float]:
+    out = []
+    for rec in records:
+        v = rec.get(key)
+        if v is not None and math.isfinite(float(v)):
+            out.append(float(v))
+    return out
+
+
+def aggregate(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """Aggregate episode records (from ``episode_metrics``) of one method and setting.
+
+    Returns ``n``; ``scr``/``coll``/``dead`` as fractions with ``<rate>_k`` counts and
+    ``<rate>_ci`` 95 % Wilson intervals ``[lo, hi]``; ``rcr`` (mean robot convergence);
+    ``t_conv``/``dist_ratio`` (over converged runs), ``tpi`` (all runs) and ``makespan``
+    (runs where defined) as ``[mean, std]`` or None; ``min_clearance`` (min over runs or
+    None); ``n_converged``. For ``n == 0`` rates and intervals are None.
+    """
+    n = len(records)
+    for i, rec in enumerate(records):
+        if rec.get("outcome") not in OUTCOMES:
+            raise CoordError(f"unknown outcome {rec.get('outcome')!r}",
+                             field=f"records[{i}].outcome")
+    agg: dict[str, Any] = {"n": n}
+    for name, outcome in (("scr", "converged"), ("coll", "collision"), ("dead", "deadlock")):
+        k = sum(1 for rec in records if rec["outcome"] == outcome)
+        agg[f"{name}_k"] = k
+        agg[name] = k / n if n else None
+        agg[f"{name}_ci"] = list(wilson_interval(k, n)) if n else None
+    converged = [rec for rec in records if rec["outcome"] == "converged"]
+    agg["n_converged"] = len(converged)
+    rcr = _defined(records, "robot_convergence")
+    agg["rcr"] = float(np.mean(rcr)) if rcr else None
+    agg["t_conv"] = mean_std(_defined(converged, "t_conv_s"))
+    agg["dist_ratio"] = mean_std(_defined(converged, "dist_ratio"))
+    agg["tpi"] = mean_std(_defined(records, "tpi_s"))
+    clear = _defined(records, "min_clearance_m")
+    agg["min_clearance"] = min(clear) if clear else None
+    agg["makespan"] = mean_std(_defined(records, "makespan_s"))
+    return agg

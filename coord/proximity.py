@@ -1,0 +1,72 @@
+"""What each robot senses: rows of (own control point, sensed neighbour) with distance and normal.
+
+Robot k is sensed by robot i when some control point of i lies within i's sensing radius of
+k's boundary (paper Sec. III-A: "R_k enters the sensing range r_sen of R_i"); every control
+point of i then gets one row for k. Candidate pairs are culled first by a KD-tree on
+reference points (reach: the largest sensing radius plus twice the largest circumradius).
+Rows are grouped by pair (i, k) in order of i, then k.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from coord.geometry import candidate_pairs, outward_normal, point_to_polygon
+from coord.world import World
+
+
+@dataclass(frozen=True)
+class Proximity:
+    points: np.ndarray     # (P, 2) world control points
+    point: np.ndarray      # (R,) control point of each row
+    robot: np.ndarray      # (R,) robot i owning that point
+    neighbor: np.ndarray   # (R,) sensed robot k
+    distance: np.ndarray   # (R,) d_k(x), shortest distance to R_k's boundary
+    closest: np.ndarray    # (R, 2) x_k,min
+    normal: np.ndarray     # (R, 2) n_k(x), unit, from x_k,min toward x (outward)
+    sensed: np.ndarray     # (N,) robot senses at least one neighbour
+
+
+def sense(world: World) -> Proximity:
+    """All (control point, sensed neighbour) rows at the world's current poses."""
+    pts = world.control_world()
+    reach = float(world.sensing_radius.max() + 2 * world.shapes.circumradius.max())
+    pi, pk = candidate_pairs(world.poses[:, :2], reach)
+    ea, eb = world.shapes.world_edges(world.poses)
+    point, robot, nbr, dist, closest, normal, sensed = _rows(
+        pts, world.control_start, pi, pk, ea, eb, world.sensing_radius)
+    return Proximity(pts, point, robot, nbr, dist, closest, normal, sensed)
+
+
+@numba.njit(cache=True, nogil=True)
+def _rows(pts, cstart, pi, pk, ea, eb, r_sen):  # pragma: no cover
+    n_rows = 0
+    for q in range(len(pi)):
+        n_rows += cstart[pi[q] + 1] - cstart[pi[q]]
+    point = np.empty(n_rows, np.int64)
+    robot = np.empty(n_rows, np.int64)
+    nbr = np.empty(n_rows, np.int64)
+    dist = np.empty(n_rows)
+    closest = np.empty((n_rows, 2))
+    normal = np.empty((n_rows, 2))
+    sensed = np.zeros(len(r_sen), np.bool_)
+    r = 0
+    for q in range(len(pi)):
+        i, k = pi[q], pk[q]
+        r0, dmin = r, np.inf
+        for p in range(cstart[i], cstart[i + 1]):
+            px, py = pts[p, 0], pts[p, 1]
+            d, cx, cy, inside = point_to_polygon(px, py, ea[k], eb[k])
+            point[r], robot[r], nbr[r], dist[r] = p, i, k, d
+            closest[r, 0], closest[r, 1] = cx, cy
+            normal[r, 0], normal[r, 1] = outward_normal(px, py, cx, cy, d, inside)
+            dmin = min(dmin, d)
+            r += 1
+        if dmin > r_sen[i]:
+            r = r0
+        else:
+            sensed[i] = True
+    return (point[:r], robot[:r], nbr[:r], dist[:r], closest[:r], normal[:r], sensed)

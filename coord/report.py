@@ -1,0 +1,299 @@
+"""Markdown tables in the paper's layout (ours next to the paper's numbers) and tidy CSV.
+
+A *group* is ``{"method": str, "params": dict, "agg": aggregate(...)}``, optionally with
+``"versions"`` (list of version dicts) and ``"git_revs"`` (list of str) for the footer;
+``group_records`` builds groups from ``ResultStore.records()`` rows.
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime as _dt
+import math
+import platform
+from pathlib import Path
+from typing import Any
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+from coord.errors import CoordError
+from coord.metrics import aggregate
+from coord.store import canonical_params, git_revision, package_versions
+
+PAPER_TABLES_PATH = Path(__file__).resolve().parents[1] / "results" / "paper_tables.toml"
+METHOD_NAMES = {"polytopic_vo": "Polytopic-VO", "cbf_mpc": "CBF-MPC", "dsm": "DSM", "vpf": "VPF",
+                "safe_hdsm": "Safe-HDSM", "vpfm": "VPFM", "vpfm_qp": "VPFM-QP"}
+KEY_PARAMS = {"radius_m": "radius", "density_pct": "density"}
+RATES = ("scr", "rcr", "coll", "dead")
+STATS = ("t_conv", "dist_ratio", "tpi")
+_ROBOT_COLS = ("rcr", "scr", "coll", "dead", *STATS)
+COLUMNS = {"table1": ("scr", "coll", "dead", *STATS), "table2": _ROBOT_COLS, "table3": _ROBOT_COLS}
+HEADERS = {"scr": "SCR [%]", "rcr": "RCR [%]", "coll": "Coll. [%]", "dead": "Dead. [%]",
+           "t_conv": "T_conv [s]", "dist_ratio": "Dist. ratio [%]", "tpi": "TPI [s]",
+           "radius_m": "Radius [m]", "density_pct": "Density [%]"}
+_ROMAN = ("I", "II", "III", "IV", "V", "VI", "VII", "VIII", "IX", "X")
+CAPTION = ("Cells: ours (paper). Rates in % with 95 % Wilson interval; mean ± sample std;"
+           " T_conv and Dist. ratio over converged runs; TPI = mean controller time per"
+           " iteration (paper: Python 3.8, Intel i7-13700).")
+
+
+def _is_num(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _check_row(row: Any, where: str, key: str | None, file: str) -> None:
+    if not isinstance(row, dict):
+        raise CoordError("must be a table", file=file, field=where)
+    if not isinstance(row.get("method"), str) or not row["method"]:
+        raise CoordError("missing or non-string method", file=file, field=f"{where}.method")
+    for name in RATES:
+        if name in row and not (_is_num(row[name]) and 0 <= row[name] <= 100):
+            raise CoordError("must be a percentage in [0, 100]", file=file,
+                             field=f"{where}.{name}")
+    for name in STATS:
+        v = row.get(name)
+        if name in row and not (isinstance(v, list) and len(v) == 2
+                                and all(_is_num(x) for x in v) and v[1] >= 0):
+            raise CoordError("must be [mean, std] (two numbers, std >= 0)", file=file,
+                             field=f"{where}.{name}")
+    for name in (n for n in ("radius_m", "density_pct") if n in row and not _is_num(row[n])):
+        raise CoordError("must be a number", file=file, field=f"{where}.{name}")
+    if key is not None and key not in row:
+        raise CoordError(f"missing the table's key {key!r}", file=file, field=f"{where}.{key}")
+
+
+def load_paper_tables(path: str | Path = PAPER_TABLES_PATH) -> dict[str, dict[str, Any]]:
+    """Read and validate the paper's tables; the dict mirrors the TOML (``{id: {title, key?,
+    row: [...]}}``, every table gets a ``row`` list)."""
+    file = str(path)
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except OSError as exc:
+        raise CoordError(f"cannot read paper tables: {exc.strerror or exc}", file=file) from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise CoordError(f"invalid TOML: {exc}", file=file) from exc
+    for tid, table in data.items():
+        if not isinstance(table, dict):
+            raise CoordError("must be a table", file=file, field=tid)
+        if not isinstance(table.get("title"), str):
+            raise CoordError("missing or non-string title", file=file, field=f"{tid}.title")
+        key = table.get("key")
+        if key is not None and not isinstance(key, str):
+            raise CoordError("must be a string", file=file, field=f"{tid}.key")
+        rows = table.setdefault("row", [])
+        if not isinstance(rows, list):
+            raise CoordError("must be an array of tables [[...]]", file=file, field=f"{tid}.row")
+        for i, row in enumerate(rows):
+            _check_row(row, f"{tid}.row[{i}]", key, file)
+    return data
+
+
+def method_display(method: str) -> str:
+    """The paper's name of a method (unknown methods keep their name)."""
+    return METHOD_NAMES.get(method, method)
+
+
+def group_records(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Group store rows by (method, params) and aggregate their ``record`` dicts."""
+    buckets: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for row in rows:
+        buckets.setdefault((row["method"], canonical_params(row["params"])), []).append(row)
+    groups = []
+    for (method, _), items in sorted(buckets.items()):
+        versions: list[dict[str, Any]] = []
+        for it in items:
+            if it.get("versions") and it["versions"] not in versions:
+                versions.append(it["versions"])
+        revs = sorted({it["git_rev"] for it in items if it.get("git_rev")})
+        groups.append({"method": method, "params": items[0]["params"],
+                       "agg": aggregate([it["record"] for it in items]),
+                       "versions": versions, "git_revs": revs})
+    return groups
+
+
+def _same(a: Any, b: Any) -> bool:
+    if _is_num(a) and _is_num(b):
+        return math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
+    return a == b
+
+
+def _key_value(params: dict[str, Any], key: str | None) -> Any:
+    if key is None:
+        return None
+    return params.get(KEY_PARAMS.get(key, key), params.get(key))
+
+
+def _sortable(v: Any) -> tuple[int, float, str]:
+    return (0, float(v), "") if _is_num(v) else (1, 0.0, str(v))
+
+
+def _fmt_tpi(v: float) -> str:
+    return f"{v:.3f}" if v >= 0.01 else f"{v:.4f}" if v >= 1e-4 else f"{v:.1e}"
+
+
+def _ours(name: str, agg: dict[str, Any] | None) -> str:
+    v = agg.get(name) if agg else None
+    if v is None:
+        return "-"
+    if name in ("scr", "coll", "dead"):
+        lo, hi = agg[f"{name}_ci"]
+        return f"{100 * v:.0f} [{100 * lo:.0f}-{100 * hi:.0f}]"
+    if name == "rcr":
+        return f"{100 * v:.1f}"
+    if name == "tpi":
+        return _fmt_tpi(v[0])
+    if name == "dist_ratio":
+        return f"{100 * v[0]:.0f} ± {100 * v[1]:.0f}"
+    return f"{v[0]:.1f} ± {v[1]:.1f}"
+
+
+def _paper(name: str, prow: dict[str, Any] | None) -> str:
+    v = prow.get(name) if prow else None
+    if v is None:
+        return "-"
+    if name in RATES:
+        return f"{v:g}"
+    if name == "tpi":
+        return f"{v[0]:.3f}"
+    digits = 1 if name == "t_conv" else 0
+    return f"{v[0]:.{digits}f} ± {v[1]:.{digits}f}"
+
+
+def _columns(table_id: str, rows: list[dict[str, Any]]) -> tuple[str, ...]:
+    if table_id in COLUMNS:
+        return COLUMNS[table_id]
+    present = [c for c in RATES + STATS if any(c in r for r in rows)]
+    return tuple(present) if present else RATES + STATS
+
+
+def _entries(groups: list[dict[str, Any]], rows: list[dict[str, Any]], key: str | None
+             ) -> list[tuple[Any, str, dict[str, Any] | None, dict[str, Any] | None]]:
+    """One entry ``(key value, method, paper row, group)`` per table row, in paper order."""
+    used: set[int] = set()
+    out = []
+    for prow in rows:
+        kv = prow.get(key) if key else None
+        hits = [i for i, g in enumerate(groups) if g["method"] == prow["method"]
+                and _same(_key_value(g["params"], key), kv)]
+        used.update(hits)
+        found = [groups[i] for i in hits] or [None]
+        out += [(kv, prow["method"], prow, g) for g in found]
+    keyvals = [e[0] for e in out]
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+
+    def rank(item: tuple[int, Any]) -> tuple[Any, ...]:
+        i, (kv, method, _, _) = item
+        k_rank = next((j for j, x in enumerate(keyvals) if _same(x, kv)), None)
+        k = (0, k_rank) if k_rank is not None else (1, _sortable(kv))
+        m = (0, methods.index(method)) if method in methods else (1, method)
+        return (k, m, i)
+
+    extra = [(_key_value(g["params"], key), g["method"], None, g)
+             for i, g in enumerate(groups) if i not in used]
+    return [e for _, e in sorted(enumerate(out + extra), key=rank)]
+
+
+def _label(group: dict[str, Any] | None, method: str, key: str | None, dup: bool) -> str:
+    name = method_display(method)
+    if not dup or group is None:
+        return name
+    skip = {key, KEY_PARAMS.get(key or "", "")}
+    extras = ", ".join(f"{k}={v}" for k, v in sorted(group["params"].items()) if k not in skip)
+    return f"{name} ({extras})" if extras else name
+
+
+def _cpu() -> str:
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            for line in fh:
+                if line.lower().startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown"
+
+
+def _footer(groups: list[dict[str, Any]], date: str | None) -> str:
+    versions = [v for g in groups for v in g.get("versions") or []]
+    revs = sorted({r for g in groups for r in g.get("git_revs") or []})
+    if not versions:
+        versions = [package_versions()]
+    if not revs:
+        revs = [r for r in (git_revision(),) if r]
+    distinct = [v for i, v in enumerate(versions) if v not in versions[:i]]
+    vtext = "; ".join(", ".join(f"{k} {v}" for k, v in sorted(d.items()) if v) for d in distinct)
+    return (f"Generated {date or _dt.date.today().isoformat()} | git {', '.join(revs) or '-'}"
+            f" | CPU {_cpu()} | {vtext}")
+
+
+def markdown_table(table_id: str, groups: list[dict[str, Any]], paper: dict[str, Any], *,
+                   date: str | None = None) -> str:
+    """A Markdown table ``table_id`` with cells "ours (paper)".
+
+    ``paper`` is the dict of ``load_paper_tables`` (or one of its tables). Paper rows without
+    our results are listed with '-' for ours; our rows without a paper row get "(-)".
+    """
+    table = paper if "row" in paper or "title" in paper else paper.get(table_id, {})
+    rows = table.get("row", [])
+    key = table.get("key")
+    cols = _columns(table_id, rows)
+    show_density = key not in (None, "density_pct") and any("density_pct" in r for r in rows)
+    heads = ([HEADERS.get(key, key.replace("_", " ").capitalize())] if key else [])
+    heads += (["Density [%]"] if show_density else []) + ["Method", "n"]
+    heads += [HEADERS[c] for c in cols]
+    entries = _entries(groups, rows, key)
+    cells = [(e[0], e[1]) for e in entries]
+    lines = []
+    for kv, method, prow, group in entries:
+        dup = sum(1 for c in cells if c[0] == kv and c[1] == method) > 1
+        line = [f"{kv:g}" if _is_num(kv) else str(kv)] if key else []
+        if show_density:  # from the paper row of the same key value
+            dens = [r["density_pct"] for r in rows if "density_pct" in r and _same(r[key], kv)]
+            line.append(f"{dens[0]:g}" if dens else "-")
+        agg = group["agg"] if group else None
+        line += [_label(group, method, key, dup), str(agg["n"]) if agg else "0"]
+        line += [f"{_ours(c, agg)} ({_paper(c, prow)})" for c in cols]
+        lines.append("| " + " | ".join(line) + " |")
+    num = table_id[5:] if table_id.startswith("table") else ""
+    name = f"Table {_ROMAN[int(num) - 1]}" if num.isdigit() and 0 < int(num) <= 10 else table_id
+    head = [f"### {name}: {table.get('title', table_id)}", "", CAPTION, "",
+            "| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
+    return "\n".join(head + lines + ["", _footer(groups, date), ""])
+
+
+def csv_row(group: dict[str, Any]) -> dict[str, Any]:
+    """The flat CSV fields of one group (None -> empty cell)."""
+    agg, out = group["agg"], {"method": group["method"]}
+    out["params"] = canonical_params(group["params"])
+    out.update({f"param_{k}": v for k, v in sorted(group["params"].items())})
+    out["n"], out["n_converged"] = agg.get("n"), agg.get("n_converged")
+    for name in ("scr", "coll", "dead"):
+        ci = agg.get(f"{name}_ci") or (None, None)
+        out.update({name: agg.get(name), f"{name}_lo": ci[0], f"{name}_hi": ci[1]})
+    out["rcr"], out["min_clearance"] = agg.get("rcr"), agg.get("min_clearance")
+    for name in ("t_conv", "dist_ratio", "tpi", "makespan"):
+        ms = agg.get(name) or (None, None)
+        out.update({f"{name}_{f}": x for f, x in zip(("mean", "std"), ms)})
+    return out
+
+
+def write_csv(groups: list[dict[str, Any]], path: str | Path) -> None:
+    """Write one tidy CSV row per group (parent directories are created)."""
+    rows = [csv_row(g) for g in groups]
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    param_cols = sorted(k for k in keys if k.startswith("param_"))
+    fields = ["method", "params", *param_cols]
+    fields += [k for k in keys if k not in fields]
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "w", newline="", encoding="utf-8") as fh:
+            writer = csv.DictWriter(fh, fieldnames=fields, restval="")
+            writer.writeheader()
+            writer.writerows({k: ("" if v is None else v) for k, v in r.items()} for r in rows)
+    except OSError as exc:
+        raise CoordError(f"cannot write CSV: {exc.strerror or exc}", file=str(path)) from exc

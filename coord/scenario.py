@@ -1,0 +1,196 @@
+"""Scenario files (TOML) loaded into frozen dataclasses, and seeded builders of initial worlds.
+
+A scenario file names its `family`; every other top-level key is a field of that family's
+dataclass (all required, no silent defaults). `build(scenario, rng)` makes the initial World.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterator, Literal
+
+import numpy as np
+
+from coord import config
+from coord.errors import CoordError
+from coord.geometry import Polygon, regular_polygon
+from coord.world import World
+
+
+@dataclass(frozen=True)
+class Common:
+    """Keys every scenario family has (paper Sec. IV-A/B)."""
+
+    dt: float                 # integration step [s]
+    t_max: float              # time budget T_max [s]
+    sensing_radius: float     # r_sen [m]
+    buffer: float             # buffer region b [m], eq. (9)
+    tol_pos: float            # convergence tolerance on position [m] (paper 0.05)
+    tol_ang: float            # convergence tolerance on orientation [rad] (paper 0.05)
+    edge_points: str | float  # control points on edges: "none", "midpoints" or a spacing [m]
+
+    def check(self) -> Iterator[tuple[str, str]]:
+        for name in ("dt", "t_max", "sensing_radius", "buffer", "tol_pos", "tol_ang"):
+            if not getattr(self, name) > 0:
+                yield name, f"must be positive, got {getattr(self, name)}"
+        if self.dt > self.t_max:
+            yield "dt", f"larger than t_max ({self.dt} > {self.t_max})"
+        if isinstance(self.edge_points, str) and self.edge_points not in ("none", "midpoints"):
+            yield "edge_points", f"must be 'none', 'midpoints' or a spacing, got {self.edge_points!r}"
+        if isinstance(self.edge_points, float) and not self.edge_points > 0:
+            yield "edge_points", f"spacing must be positive, got {self.edge_points}"
+
+    @property
+    def steps(self) -> int:
+        return int(round(self.t_max / self.dt))
+
+
+@dataclass(frozen=True)
+class Antipodal(Common):
+    """Antipodal position switching of regular polygons (paper Sec. IV-B1, Table I)."""
+
+    family: Literal["antipodal"]
+    radius: float                     # circumradius r of every polygon [m]
+    n_robots: int
+    sides: tuple[int, ...]            # robot k has sides[k % len(sides)] vertices
+    circle_radius: float              # starts on this circle about the origin [m]
+    area: tuple[float, float]         # the area holding the targets [m] (for the density)
+    v_max_range: tuple[float, float]  # v_max per robot ~ U(lo, hi) [m/s]
+
+    def check(self) -> Iterator[tuple[str, str]]:
+        yield from super().check()
+        yield from _positive(self, "radius", "circle_radius")
+        if self.n_robots < 1:
+            yield "n_robots", f"must be at least 1, got {self.n_robots}"
+        if not self.sides or min(self.sides) < 3:
+            yield "sides", f"every polygon needs at least 3 sides, got {list(self.sides)}"
+        if min(self.area) <= 0:
+            yield "area", f"must be positive, got {list(self.area)}"
+        lo, hi = self.v_max_range
+        if not 0 < lo <= hi:
+            yield "v_max_range", f"need 0 < lo <= hi, got {[lo, hi]}"
+        chord = 2 * self.circle_radius * math.sin(math.pi / max(self.n_robots, 2))
+        if self.n_robots > 1 and chord <= 2 * self.radius:
+            yield "radius", f"{self.radius} m polygons overlap at the start (chord {chord:.3f} m)"
+
+
+@dataclass(frozen=True)
+class DenseHexagons(Common):
+    """Dense reconfiguration of regular hexagons (paper Sec. IV-B2, Table II).
+
+    Targets: the `n_robots` points of a hexagonal lattice (centre spacing `spacing`) nearest the
+    origin (for 19 robots: rows of 3, 4, 5, 4, 3). Starts: the first `n_robots` cells, row by
+    row, of a `grid` x `grid` square grid of cell size `cell` centred on the origin, robots
+    assigned to cells by a seeded uniform permutation.
+    """
+
+    family: Literal["dense_hexagons"]
+    radius: float              # circumradius r [m]
+    n_robots: int
+    spacing: float             # target lattice centre spacing [m]
+    grid: int                  # start grid cells per side
+    cell: float                # start grid cell size [m]
+    v_max: float               # [m/s]
+    start_orientation: float   # [rad]
+    target_orientation: float  # [rad]
+
+    def check(self) -> Iterator[tuple[str, str]]:
+        yield from super().check()
+        yield from _positive(self, "radius", "spacing", "cell", "v_max")
+        if self.n_robots < 1:
+            yield "n_robots", f"must be at least 1, got {self.n_robots}"
+        if self.grid**2 < self.n_robots:
+            yield "grid", f"{self.grid} x {self.grid} cells cannot hold {self.n_robots} robots"
+        if 2 * self.radius >= self.cell:
+            yield "radius", f"hexagons of radius {self.radius} m overlap in {self.cell} m cells"
+        if math.sqrt(3) * self.radius >= self.spacing:
+            yield "radius", f"hexagons of radius {self.radius} m overlap at their targets"
+
+    @property
+    def area(self) -> tuple[float, float]:
+        side = self.grid * self.cell
+        return side, side
+
+
+Scenario = Antipodal | DenseHexagons
+FAMILIES: dict[str, type] = {"antipodal": Antipodal, "dense_hexagons": DenseHexagons}
+
+
+def _positive(obj: Any, *names: str) -> Iterator[tuple[str, str]]:
+    for name in names:
+        if not getattr(obj, name) > 0:
+            yield name, f"must be positive, got {getattr(obj, name)}"
+
+
+def from_dict(data: dict[str, Any], *, file: str | None = None) -> Scenario:
+    """Validate a scenario mapping (the parsed TOML) into its family's dataclass."""
+    family = data.get("family")
+    if family not in FAMILIES:
+        raise CoordError(f"unknown family {family!r} (known: {', '.join(FAMILIES)})",
+                         file=file, field="family")
+    return config.build(FAMILIES[family], data, file=file)
+
+
+def load(path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
+    """Load a scenario file, apply `--set` overrides, validate."""
+    data = config.read_toml(path)
+    scenario = from_dict(data, file=str(path))
+    if overrides:
+        scenario = config.build(type(scenario), overrides, file=f"{path} (--set)", base=scenario)
+    return scenario
+
+
+def build(scenario: Scenario, rng: np.random.Generator) -> World:
+    """The initial world of one episode, every random draw from `rng`."""
+    if isinstance(scenario, Antipodal):
+        return _antipodal(scenario, rng)
+    return _dense_hexagons(scenario, rng)
+
+
+def _world(scenario: Scenario, polygons: list[Polygon], poses, targets, v_max) -> World:
+    n = len(polygons)
+    v_max = np.broadcast_to(np.asarray(v_max, float), (n,)).copy()
+    radius = np.array([p.circumradius for p in polygons])
+    return World(polygons=polygons, poses=np.asarray(poses, float),
+                 targets=np.asarray(targets, float), v_max=v_max,
+                 omega_max=v_max / radius,  # rim-speed limit: rotation alone moves no vertex faster than v_max
+                 sensing_radius=np.full(n, scenario.sensing_radius),
+                 buffer=np.full(n, scenario.buffer), edge_points=scenario.edge_points,
+                 tol_pos=scenario.tol_pos, tol_ang=scenario.tol_ang)
+
+
+def _antipodal(s: Antipodal, rng: np.random.Generator) -> World:
+    k = np.arange(s.n_robots)
+    step = 2 * np.pi / s.n_robots
+    polygons = [regular_polygon(s.sides[i % len(s.sides)], s.radius) for i in k]
+    start = np.stack([s.circle_radius * np.cos(k * step), s.circle_radius * np.sin(k * step),
+                      np.pi - k * step], axis=1)
+    target = np.stack([-start[:, 0], -start[:, 1], k * step], axis=1)
+    v_max = rng.uniform(*s.v_max_range, size=s.n_robots)
+    return _world(s, polygons, start, target, v_max)
+
+
+def hex_lattice(n: int, spacing: float) -> np.ndarray:
+    """The n points of a hexagonal lattice nearest the origin, row by row from the top."""
+    rings = int(np.ceil(np.sqrt(n))) + 2
+    j, i = np.meshgrid(np.arange(-rings, rings + 1), np.arange(-rings, rings + 1))
+    x = spacing * (i + 0.5 * j)
+    y = spacing * (np.sqrt(3) / 2) * j
+    pts = np.stack([x.ravel(), y.ravel()], axis=1)
+    r = np.round(np.hypot(pts[:, 0], pts[:, 1]), 9)
+    keep = pts[np.lexsort((pts[:, 0], -pts[:, 1], r))[:n]]
+    return keep[np.lexsort((keep[:, 0], -np.round(keep[:, 1], 9)))]
+
+
+def _dense_hexagons(s: DenseHexagons, rng: np.random.Generator) -> World:
+    polygons = [regular_polygon(6, s.radius) for _ in range(s.n_robots)]
+    half = s.grid * s.cell / 2
+    centres = -half + s.cell * (np.arange(s.grid) + 0.5)
+    cells = np.array([(x, -y) for y in centres for x in centres])[: s.n_robots]
+    start_xy = cells[rng.permutation(s.n_robots)]
+    targets = hex_lattice(s.n_robots, s.spacing)
+    start = np.column_stack([start_xy, np.full(s.n_robots, s.start_orientation)])
+    target = np.column_stack([targets, np.full(s.n_robots, s.target_orientation)])
+    return _world(s, polygons, start, target, s.v_max)

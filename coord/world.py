@@ -1,0 +1,88 @@
+"""Struct-of-arrays state of N omni-directional polygon robots and their kinematic integration."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from coord.geometry import Polygon, PolygonSet, control_points, transform_many, wrap_angle
+
+
+def limit_speed(xi: np.ndarray, v_max: np.ndarray, omega_max: np.ndarray) -> np.ndarray:
+    """(vx, vy, omega) rows with |(vx, vy)| scaled back to v_max and |omega| clipped."""
+    out = np.array(xi, dtype=float)
+    speed = np.hypot(out[:, 0], out[:, 1])
+    out[:, :2] *= np.minimum(1.0, v_max / np.maximum(speed, 1e-300))[:, None]
+    out[:, 2] = np.clip(out[:, 2], -omega_max, omega_max)
+    return out
+
+
+@dataclass
+class World:
+    """State of the swarm. Velocities are world-frame (vx, vy, omega) of each reference point.
+
+    Per-robot constants (limits, sensing radius, buffer) are arrays of shape (N,); control points
+    of all robots are stacked in `control_body` (P, 2) with their robot in `control_owner` (P,).
+    """
+
+    polygons: list[Polygon]
+    poses: np.ndarray            # (N, 3) x, y, phi
+    targets: np.ndarray          # (N, 3) target x, y, phi
+    v_max: np.ndarray            # (N,) linear speed limit [m/s]
+    omega_max: np.ndarray        # (N,) angular speed limit [rad/s]
+    sensing_radius: np.ndarray   # (N,) r_sen [m]
+    buffer: np.ndarray           # (N,) b [m]
+    tol_pos: float = 0.05        # a robot is converged within tol_pos [m] ...
+    tol_ang: float = 0.05        # ... and tol_ang [rad] of its target (paper Sec. IV-A)
+    edge_points: str | float = "none"
+    velocities: np.ndarray = field(default=None)  # (N, 3)
+    walls: list[tuple[Polygon, np.ndarray]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        n = len(self.polygons)
+        if self.velocities is None:
+            self.velocities = np.zeros((n, 3))
+        self.shapes = PolygonSet(self.polygons)
+        cps = [control_points(p, self.edge_points) for p in self.polygons]
+        self.control_body = np.concatenate(cps)
+        self.control_owner = np.repeat(np.arange(n), [len(c) for c in cps])
+        self.control_count = np.array([len(c) for c in cps])
+        self.control_start = np.concatenate([[0], np.cumsum(self.control_count)])
+        self.poses = self.poses.astype(float).copy()
+        self.poses[:, 2] = wrap_angle(self.poses[:, 2])
+
+    @property
+    def n(self) -> int:
+        return len(self.polygons)
+
+    def control_world(self, poses: np.ndarray | None = None) -> np.ndarray:
+        """Control points (P, 2) in the world frame."""
+        return transform_many(self.control_body, self.control_owner,
+                              self.poses if poses is None else poses)
+
+    def control_targets(self) -> np.ndarray:
+        """Attractors of the control points (P, 2): the points placed at their robot's target."""
+        return self.control_world(self.targets)
+
+    def target_errors(self) -> tuple[np.ndarray, np.ndarray]:
+        """Position error [m] and absolute wrapped orientation error [rad] per robot."""
+        d = np.hypot(*(self.poses[:, :2] - self.targets[:, :2]).T)
+        return d, np.abs(wrap_angle(self.poses[:, 2] - self.targets[:, 2]))
+
+    def converged(self) -> np.ndarray:
+        """(N,) robots within the position and orientation tolerances of their targets."""
+        d, a = self.target_errors()
+        return (d <= self.tol_pos) & (a <= self.tol_ang)
+
+    def saturate(self, command: np.ndarray) -> np.ndarray:
+        """Speed limits: linear speed beyond v_max scaled back to v_max, |omega| clipped."""
+        return limit_speed(command, self.v_max, self.omega_max)
+
+    def step(self, command: np.ndarray, dt: float) -> np.ndarray:
+        """Apply saturated velocities to all robots at once (Euler); returns the distance moved."""
+        self.velocities = self.saturate(command)
+        delta = dt * self.velocities
+        self.poses = self.poses + delta
+        self.poses[:, 2] = wrap_angle(self.poses[:, 2])
+        return np.hypot(delta[:, 0], delta[:, 1])

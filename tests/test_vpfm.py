@@ -1,0 +1,155 @@
+"""VPFM against a slow, literal reading of the paper (shapely distances, matrix forms, loops)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import shapely
+
+from coord import fields, scenario as scenarios
+from coord.controllers import make_controller
+from coord.geometry import control_points, transform
+from coord.world import World
+
+
+def gamma_ref(d: float, b: float, beta: float) -> float:
+    return beta * d + 1 if d < b else d + (beta - 1) * b + 1  # (9)
+
+
+def vpfm_reference(world: World, beta: float = 0.01, c_n: float = 1.0, c_e: float = 1.0):
+    """One VPFM step for every robot, written out equation by equation."""
+    n = world.n
+    shapes = [p.to_shapely(q) for p, q in zip(world.polygons, world.poses)]
+    d_hat = np.linalg.norm(world.poses[:, :2] - world.targets[:, :2], axis=1)
+    out = np.zeros((n, 3))
+    for i in range(n):
+        body = control_points(world.polygons[i], world.edge_points)
+        xs = transform(body, world.poses[i])
+        hats = transform(body, world.targets[i])
+        r_sen = world.sensing_radius[i]
+        nbrs = [k for k in range(n) if k != i and min(
+            shapes[k].exterior.distance(shapely.Point(x)) for x in xs) <= r_sen]
+        rows_a, rows_b, weights = [], [], []
+        for x, xh in zip(xs, hats):
+            f = -(x - xh)  # (1)
+            v_atts, w_tildes, reps = [], [], []
+            for k in nbrs:
+                ext = shapes[k].exterior
+                xmin = np.array(ext.interpolate(ext.project(shapely.Point(x))).coords[0])
+                d = np.linalg.norm(x - xmin)
+                nvec = (x - xmin) / d
+                evec = np.array([-nvec[1], nvec[0]])
+                g = gamma_ref(d, world.buffer[k], beta)
+                E = np.column_stack([nvec, evec])  # (5)
+                D = np.diag([1 - c_n / g, 1 + c_e / g])  # (6)
+                M = E @ D @ np.linalg.inv(E)  # (4)
+                vk, wk = world.velocities[k, :2], world.velocities[k, 2]
+                rel = x - world.poses[k, :2]
+                xdot_k = vk + wk * np.array([-rel[1], rel[0]])  # (3)
+                v_atts.append(M @ (f - xdot_k) + xdot_k)  # (2)
+                w_tildes.append(r_sen / (g - 1))  # (8)
+                bk, rk = world.buffer[k], world.sensing_radius[k]
+                gam = rk + 1 if d_hat[k] > bk else beta * bk + 1  # (11)
+                delta = 1 if d_hat[k] > rk else (d_hat[k] / rk if d_hat[k] >= bk else bk / rk)
+                reps.append(delta / (rk * (g - 1)) * nvec if g < gam else np.zeros(2))  # (10)
+            if nbrs:
+                w = np.array(w_tildes)
+                v_avg = (w[:, None] * np.array(v_atts)).sum(0) / w.sum()  # (7)
+                v_rep = reps[int(np.argmax([np.linalg.norm(v) for v in reps]))]
+                weights.append(w.max())  # (14)
+            else:
+                v_avg, v_rep = f, np.zeros(2)
+                weights.append(1.0)
+            xdot = v_avg + v_rep  # (13)
+            r = x - world.poses[i, :2]
+            rows_a.append([[1, 0, -r[1]], [0, 1, r[0]]])  # (16)
+            rows_b.append(xdot)
+        A = np.concatenate(rows_a)
+        b = np.concatenate(rows_b)
+        W = np.diag(np.repeat(weights, 2))  # (18)
+        xi = np.linalg.lstsq(W @ A, W @ b, rcond=None)[0]  # (17)
+        speed = np.linalg.norm(xi[:2])
+        if speed > world.v_max[i]:
+            xi[:2] *= world.v_max[i] / speed
+        xi[2] = np.clip(xi[2], -world.omega_max[i], world.omega_max[i])
+        out[i] = xi
+    return out
+
+
+def _perturbed_world(path: str, radius: float, seed: int) -> World:
+    s = scenarios.load(path, {"radius": radius})
+    rng = np.random.default_rng(seed)
+    w = scenarios.build(s, rng)
+    # pull robots toward the middle so that many sense each other, without overlap
+    for _ in range(200):
+        trial = w.poses.copy()
+        trial[:, :2] *= 0.97
+        trial[:, 2] += rng.normal(0, 0.05, w.n)
+        sh = [p.to_shapely(q) for p, q in zip(w.polygons, trial)]
+        if any(sh[a].distance(sh[b]) < 0.02 for a in range(w.n) for b in range(a + 1, w.n)):
+            break
+        w.poses = trial
+    w.velocities = rng.normal(0, 0.3, (w.n, 3))
+    return w
+
+
+@pytest.mark.parametrize("path,radius,seed", [
+    ("scenarios/antipodal.toml", 0.9, 3),
+    ("scenarios/antipodal.toml", 0.5, 4),
+    ("scenarios/dense_hexagons.toml", 0.4, 5),
+    ("scenarios/dense_hexagons.toml", 0.1, 6),
+])
+def test_vpfm_step_matches_literal_reference(path, radius, seed):
+    world = _perturbed_world(path, radius, seed)
+    ctrl = make_controller("vpfm")
+    ctrl.reset(world, np.random.default_rng(0))
+    got = ctrl.command(world, 0.0).velocities
+    want = vpfm_reference(world)
+    np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-8)
+
+
+def test_gamma_buffer_hand_values():
+    assert fields.gamma_buffer(0.1, 0.3, 0.01) == pytest.approx(1.001)
+    assert fields.gamma_buffer(0.3, 0.3, 0.01) == pytest.approx(1.003)  # continuous at d = b
+    assert fields.gamma_buffer(1.3, 0.3, 0.01) == pytest.approx(2.003)
+
+
+def test_eigenvalues_and_modulation_on_the_surface():
+    lam_n, lam_e = fields.eigenvalues(1.0, 1.0, 1.0)
+    assert (lam_n, lam_e) == (0.0, 2.0)
+    # on the surface the normal part vanishes and the tangent part doubles (4)-(6)
+    vx, vy = fields.modulate(0.3, -0.4, 1.0, 0.0, 0.0, 1.0, lam_n, lam_e)
+    assert (vx, vy) == pytest.approx((0.0, -0.8))
+
+
+def test_modulated_attraction_is_relative_to_the_neighbour():
+    # a neighbour moving with the attraction leaves it unchanged whatever M is (2)
+    vx, vy = fields.modulated_attraction(0.5, 0.2, 0.5, 0.2, 0.6, 0.8, -0.8, 0.6, 0.0, 2.0)
+    assert (vx, vy) == pytest.approx((0.5, 0.2))
+
+
+def test_repulsion_regulation_profiles():
+    b, r = 0.3, 2.0
+    assert fields.repulsion_range(0.5, b, r, 0.01) == 3.0  # far from its goal: whole range (11)
+    assert fields.repulsion_range(0.2, b, r, 0.01) == pytest.approx(1.003)  # near: buffer only
+    assert fields.repulsion_strength(3.0, b, r) == 1.0  # (12)
+    assert fields.repulsion_strength(1.0, b, r) == 0.5
+    assert fields.repulsion_strength(0.1, b, r) == pytest.approx(0.15)
+    assert fields.repulsion_speed(1.5, 0.5, 2.0, 3.0) == pytest.approx(0.5)  # (10)
+    assert fields.repulsion_speed(3.5, 0.5, 2.0, 3.0) == 0.0  # outside the range
+
+
+def test_rigid_velocity_and_dynamic_weight():
+    assert fields.rigid_velocity(1.0, 0.0, 2.0, 0.0, 0.5) == pytest.approx((0.0, 0.0))  # (3)
+    assert fields.dynamic_weight(1.5, 2.0) == pytest.approx(4.0)  # (8)
+
+
+def test_wls_recovers_a_rigid_motion_exactly():
+    rng = np.random.default_rng(1)
+    pts = rng.normal(size=(6, 2))
+    xi = np.array([0.3, -0.2, 0.7])
+    ref = np.array([[0.1, 0.2]])
+    r = pts - ref[0]
+    vel = xi[:2] + xi[2] * np.column_stack([-r[:, 1], r[:, 0]])  # (15)
+    got = fields.rigid_body_wls(pts, np.zeros(6, np.int64), ref, vel, rng.uniform(0.1, 5, 6), 1)
+    np.testing.assert_allclose(got[0], xi, atol=1e-12)
