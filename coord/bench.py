@@ -67,8 +67,8 @@ def run(methods: list[str], steps: int = 300) -> list[dict[str, Any]]:
 
 
 def format_rows(rows: list[dict[str, Any]]) -> str:
-    lines = [f"{'case':<14}{'method':<12}{'N':>5}{'median ms':>11}{'p95 ms':>9}{'ms/robot':>10}"
-             "  vs paper's code"]
+    head = f"{'case':<14}{'method':<12}{'N':>5}{'median ms':>11}{'p95 ms':>9}{'ms/robot':>10}"
+    lines = [head + "  vs paper's code"]
     for r in rows:
         vs = r.get("speedup_vs_paper_code")
         lines.append(f"{r['case']:<14}{r['method']:<12}{r['n_robots']:>5}"

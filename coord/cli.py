@@ -16,6 +16,16 @@ from coord.errors import CoordError
 DEFAULT_DB = "results/results.db"
 
 
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {value}")
+    return value
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # one line, no usage dump
         raise CoordError(f"{message} (see coord {self.prog.split()[-1]} --help)"
@@ -29,7 +39,7 @@ def _parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run one episode")
     r.add_argument("scenario", help="scenario file (TOML)")
     r.add_argument("--method", required=True, help="controller name")
-    r.add_argument("--seed", type=int, required=True)
+    r.add_argument("--seed", type=_seed, required=True)
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario key or a controller config key")
     r.add_argument("--json", action="store_true", help="print the record as JSON (last line)")
@@ -55,7 +65,8 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _split_overrides(sets: list[str], method: str, scenario_path: str):
-    from coord import config, scenario as scenarios
+    from coord import config
+    from coord import scenario as scenarios
     from coord.controllers import base
 
     values = config.parse_assignments(sets)
@@ -107,6 +118,9 @@ def _tables(db: str, experiments: list[str] | None, out: str | None,
     parts = []
     with ResultStore(db) as store:
         names = experiments or store.experiments()
+        if not names:
+            raise CoordError("the results database holds no experiments yet (run coord sweep)",
+                             file=db)
         for name in names:
             rows = [r for r in store.records(name) if max_runs is None or r["run"] < max_runs]
             if not rows:

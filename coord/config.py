@@ -7,6 +7,7 @@ dataclass's `check()` (if any) rejects impossible values; errors name the file a
 from __future__ import annotations
 
 import dataclasses
+import math
 import sys
 import types
 import typing
@@ -98,8 +99,8 @@ def _coerce(value: Any, hint: Any, *, file: str | None, field: str) -> Any:
         if isinstance(value, bool):
             return value
         fail()
-    if hint is float:
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
+    if hint is float:  # a finite number: no config value here means infinity or NaN
+        if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
             return float(value)
         fail()
     if hint is int:
@@ -130,7 +131,7 @@ def _describe(hint: Any) -> str:
         return f"a list of {_describe(typing.get_args(hint)[0])}"
     if origin is dict:
         return "a table"
-    return {float: "a number", int: "an integer", bool: "true or false", str: "a string"}.get(
+    return {float: "a finite number", Any: "values", int: "an integer", bool: "true or false", str: "a string"}.get(
         hint, "nothing" if hint is type(None) else str(hint))
 
 

@@ -13,9 +13,17 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from coord.fields import (attraction, dynamic_weight, eigenvalues, gamma_buffer,
-                          modulated_attraction, repulsion_range, repulsion_speed,
-                          repulsion_strength, rigid_velocity)
+from coord.fields import (
+    attraction,
+    dynamic_weight,
+    eigenvalues,
+    gamma_buffer,
+    modulated_attraction,
+    repulsion_range,
+    repulsion_speed,
+    repulsion_strength,
+    rigid_velocity,
+)
 from coord.proximity import Proximity
 from coord.world import World
 

@@ -21,7 +21,8 @@ _TINY = 1e-12
 
 def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
     """Wrap angles to (-pi, pi]."""
-    return np.pi - np.mod(np.pi - np.asarray(a, dtype=float), 2.0 * np.pi)
+    w = np.pi - np.mod(np.pi - np.asarray(a, dtype=float), 2.0 * np.pi)
+    return np.where(w <= -np.pi, w + 2.0 * np.pi, w)
 
 
 def rotation(phi: np.ndarray | float) -> np.ndarray:

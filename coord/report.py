@@ -175,7 +175,8 @@ def _entries(groups: list[dict[str, Any]], rows: list[dict[str, Any]], key: str 
     """One entry ``(key value, method, paper row, group)`` per table row, in paper order."""
     used: set[int] = set()
     out = []
-    for prow in rows:
+    ours = {g["method"] for g in groups}
+    for prow in [r for r in rows if r["method"] in ours]:  # only the methods we ran
         kv = prow.get(key) if key else None
         hits = [i for i, g in enumerate(groups) if g["method"] == prow["method"]
                 and _same(_key_value(g["params"], key), kv)]

@@ -6,12 +6,13 @@ dataclass (all required, no silent defaults). `build(scenario, rng)` makes the i
 
 from __future__ import annotations
 
-import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator, Literal
+from typing import Any, Literal
 
 import numpy as np
+import shapely
 
 from coord import config
 from coord.errors import CoordError
@@ -44,7 +45,7 @@ class Common:
 
     @property
     def steps(self) -> int:
-        return int(round(self.t_max / self.dt))
+        return round(self.t_max / self.dt)
 
 
 @dataclass(frozen=True)
@@ -71,9 +72,11 @@ class Antipodal(Common):
         lo, hi = self.v_max_range
         if not 0 < lo <= hi:
             yield "v_max_range", f"need 0 < lo <= hi, got {[lo, hi]}"
-        chord = 2 * self.circle_radius * math.sin(math.pi / max(self.n_robots, 2))
-        if self.n_robots > 1 and chord <= 2 * self.radius:
-            yield "radius", f"{self.radius} m polygons overlap at the start (chord {chord:.3f} m)"
+        if self.radius > 0 and self.n_robots >= 1 and self.sides and min(self.sides) >= 3:
+            polygons, start, target = _antipodal_layout(self)
+            for name, poses in (("start", start), ("target", target)):
+                if _overlapping(polygons, poses):
+                    yield "radius", f"{self.radius} m polygons overlap at their {name} poses"
 
 
 @dataclass(frozen=True)
@@ -101,12 +104,14 @@ class DenseHexagons(Common):
         yield from _positive(self, "radius", "spacing", "cell", "v_max")
         if self.n_robots < 1:
             yield "n_robots", f"must be at least 1, got {self.n_robots}"
-        if self.grid**2 < self.n_robots:
+        if self.grid < 1 or self.grid**2 < self.n_robots:
             yield "grid", f"{self.grid} x {self.grid} cells cannot hold {self.n_robots} robots"
-        if 2 * self.radius >= self.cell:
-            yield "radius", f"hexagons of radius {self.radius} m overlap in {self.cell} m cells"
-        if math.sqrt(3) * self.radius >= self.spacing:
-            yield "radius", f"hexagons of radius {self.radius} m overlap at their targets"
+        elif self.radius > 0 and self.n_robots >= 1 and self.cell > 0 and self.spacing > 0:
+            polygons, cells, targets = _hex_layout(self)
+            starts = np.column_stack([cells, np.full(len(cells), self.start_orientation)])
+            for name, poses in (("start cells", starts), ("targets", targets)):
+                if _overlapping(polygons, poses):
+                    yield "radius", f"hexagons of radius {self.radius} m overlap at their {name}"
 
     @property
     def area(self) -> tuple[float, float]:
@@ -124,6 +129,13 @@ def _positive(obj: Any, *names: str) -> Iterator[tuple[str, str]]:
             yield name, f"must be positive, got {getattr(obj, name)}"
 
 
+def _overlapping(polygons: list[Polygon], poses: np.ndarray) -> bool:
+    """Whether any two posed polygons touch or overlap (shapely)."""
+    shapes = [p.to_shapely(q) for p, q in zip(polygons, poses)]
+    a, b = shapely.STRtree(shapes).query(shapes, predicate="intersects")
+    return bool(np.any(a != b))
+
+
 def from_dict(data: dict[str, Any], *, file: str | None = None) -> Scenario:
     """Validate a scenario mapping (the parsed TOML) into its family's dataclass."""
     family = data.get("family")
@@ -133,12 +145,15 @@ def from_dict(data: dict[str, Any], *, file: str | None = None) -> Scenario:
     return config.build(FAMILIES[family], data, file=file)
 
 
-def load(path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
-    """Load a scenario file, apply `--set` overrides, validate."""
+def load(path: str | Path, overrides: dict[str, Any] | None = None, *,
+         overrides_from: str | None = None) -> Scenario:
+    """Load a scenario file, apply overrides (named `overrides_from` in errors, by default
+    "<path> (--set)"), validate."""
     data = config.read_toml(path)
     scenario = from_dict(data, file=str(path))
     if overrides:
-        scenario = config.build(type(scenario), overrides, file=f"{path} (--set)", base=scenario)
+        scenario = config.build(type(scenario), overrides, base=scenario,
+                                file=overrides_from or f"{path} (--set)")
     return scenario
 
 
@@ -161,13 +176,19 @@ def _world(scenario: Scenario, polygons: list[Polygon], poses, targets, v_max) -
                  tol_pos=scenario.tol_pos, tol_ang=scenario.tol_ang)
 
 
-def _antipodal(s: Antipodal, rng: np.random.Generator) -> World:
+def _antipodal_layout(s: Antipodal) -> tuple[list[Polygon], np.ndarray, np.ndarray]:
+    """Polygons, start and target poses (deterministic)."""
     k = np.arange(s.n_robots)
     step = 2 * np.pi / s.n_robots
     polygons = [regular_polygon(s.sides[i % len(s.sides)], s.radius) for i in k]
     start = np.stack([s.circle_radius * np.cos(k * step), s.circle_radius * np.sin(k * step),
                       np.pi - k * step], axis=1)
     target = np.stack([-start[:, 0], -start[:, 1], k * step], axis=1)
+    return polygons, start, target
+
+
+def _antipodal(s: Antipodal, rng: np.random.Generator) -> World:
+    polygons, start, target = _antipodal_layout(s)
     v_max = rng.uniform(*s.v_max_range, size=s.n_robots)
     return _world(s, polygons, start, target, v_max)
 
@@ -184,13 +205,18 @@ def hex_lattice(n: int, spacing: float) -> np.ndarray:
     return keep[np.lexsort((keep[:, 0], -np.round(keep[:, 1], 9)))]
 
 
-def _dense_hexagons(s: DenseHexagons, rng: np.random.Generator) -> World:
+def _hex_layout(s: DenseHexagons) -> tuple[list[Polygon], np.ndarray, np.ndarray]:
+    """Hexagons, start cell centres (row by row from the top) and target poses."""
     polygons = [regular_polygon(6, s.radius) for _ in range(s.n_robots)]
     half = s.grid * s.cell / 2
     centres = -half + s.cell * (np.arange(s.grid) + 0.5)
     cells = np.array([(x, -y) for y in centres for x in centres])[: s.n_robots]
-    start_xy = cells[rng.permutation(s.n_robots)]
     targets = hex_lattice(s.n_robots, s.spacing)
+    return polygons, cells, np.column_stack([targets, np.full(s.n_robots, s.target_orientation)])
+
+
+def _dense_hexagons(s: DenseHexagons, rng: np.random.Generator) -> World:
+    polygons, cells, target = _hex_layout(s)
+    start_xy = cells[rng.permutation(s.n_robots)]
     start = np.column_stack([start_xy, np.full(s.n_robots, s.start_orientation)])
-    target = np.column_stack([targets, np.full(s.n_robots, s.target_orientation)])
     return _world(s, polygons, start, target, s.v_max)

@@ -14,9 +14,10 @@ from typing import Any
 
 import numpy as np
 
-from coord import metrics, scenario as scenarios
+from coord import metrics
+from coord import scenario as scenarios
 from coord.collision import CollisionWorld
-from coord.controllers import make_controller
+from coord.controllers import Controller, make_controller
 from coord.world import World
 
 
@@ -38,24 +39,33 @@ def run_episode(scenario: scenarios.Scenario, method: str, seed: int,
     world = scenarios.build(scenario, rng)
     controller = make_controller(method, controller_overrides)
     controller.reset(world, rng)
-    collisions = CollisionWorld(world.polygons)
+    episode = simulate(world, controller, scenario.dt, scenario.steps,
+                       keep_trajectory=keep_trajectory)
+    episode.record.update(method=method, seed=int(seed), n_robots=world.n)
+    return episode
+
+
+def simulate(world: World, controller: Controller, dt: float, steps: int, *,
+             keep_trajectory: bool = False) -> Episode:
+    """Step `world` under `controller` (already reset) until collision, convergence or
+    `steps` steps (deadlock)."""
+    collisions = CollisionWorld(world.polygons, walls=world.walls or None)
     collisions.set_poses(world.poses)
     start = world.poses.copy()
-    n, dt = world.n, scenario.dt
-    path = np.zeros(n)
-    arrival = np.full(n, -1, dtype=np.int64)
+    path = np.zeros(world.n)
+    arrival = np.full(world.n, -1, dtype=np.int64)
     ctrl_s: list[float] = []
     traj = [start.copy()] if keep_trajectory else None
     min_clear = collisions.min_distance()
     fallbacks = 0
-    outcome, steps = "deadlock", 0
-    for step in range(scenario.steps):
+    outcome, done = "deadlock", 0
+    for step in range(steps):
         t0 = time.perf_counter()
         cmd = controller.command(world, step * dt)
         ctrl_s.append(time.perf_counter() - t0)
         fallbacks += cmd.info.fallbacks
         path += world.step(cmd.velocities, dt)
-        steps = step + 1
+        done = step + 1
         if traj is not None:
             traj.append(world.poses.copy())
         collisions.set_poses(world.poses)
@@ -69,11 +79,10 @@ def run_episode(scenario: scenarios.Scenario, method: str, seed: int,
             outcome = "converged"
             break
     record = metrics.episode_metrics(
-        outcome=outcome, steps=steps, dt=dt, converged_final=world.converged(),
+        outcome=outcome, steps=done, dt=dt, converged_final=world.converged(),
         path_length=path, straight_distance=np.hypot(*(start[:, :2] - world.targets[:, :2]).T),
         first_arrival_step=arrival, controller_seconds=np.asarray(ctrl_s),
         min_clearance=min_clear)
-    record["method"], record["seed"], record["n_robots"] = method, int(seed), n
     if fallbacks:
         record["fallbacks"] = fallbacks
     return Episode(record=record, world=world, start=start,

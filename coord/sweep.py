@@ -11,15 +11,17 @@ from __future__ import annotations
 
 import itertools
 import sys
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 from tqdm import tqdm
 
-from coord import config, scenario as scenarios
+from coord import config
+from coord import scenario as scenarios
 from coord.controllers import base as controllers
 from coord.errors import CoordError
 from coord.sim import run_episode
@@ -42,6 +44,8 @@ class Experiment:
     def check(self) -> Iterator[tuple[str, str]]:
         if self.runs < 1:
             yield "runs", f"must be at least 1, got {self.runs}"
+        if self.seed < 0:
+            yield "seed", f"must be a non-negative integer, got {self.seed}"
         if not self.methods:
             yield "methods", "name at least one method"
         for key, values in self.grid.items():
@@ -80,7 +84,8 @@ def load_experiment(path: str | Path) -> tuple[Experiment, Path]:
             raise CoordError(err.problem, file=str(path),
                              field=f"methods: {err.field}" if err.field else "methods") from None
     for point in grid_points(exp):
-        scenarios.load(scenario_path, point)  # every grid point must be a valid scenario
+        # every grid point must be a valid scenario
+        scenarios.load(scenario_path, point, overrides_from=f"{path} [grid]")
     return exp, scenario_path
 
 

@@ -77,9 +77,8 @@ def test_table1(paper: dict) -> None:
     d_mean, d_std = agg["dist_ratio"]
     assert cells[8] == f"{100 * d_mean:.0f} ± {100 * d_std:.0f} (123 ± 4)"
     assert cells[9] == "0.0008 (0.141)"
-    # paper rows without our results, ours-only rows, unknown methods
-    poly = next(ln for ln in lines if "| Polytopic-VO |" in ln and ln.startswith("| 0.9 "))
-    assert "| 0 | - (9) | - (90) | - (1) | - (45.7 ± 13.8) | - (150 ± 10) | - (0.039) |" in poly
+    # paper rows of methods we did not run are left out; ours-only rows and unknown methods
+    assert not any("| Polytopic-VO |" in ln for ln in lines)
     qp = next(ln for ln in lines if "| VPFM-QP |" in ln)
     assert qp.startswith("| 0.1 | 0.22 | VPFM-QP | 3 | 100 [44-100] (-) |")
     mine = next(ln for ln in lines if "| my_method |" in ln)
@@ -87,8 +86,7 @@ def test_table1(paper: dict) -> None:
     assert "- (-)" in mine
     # ordering: paper order within radius 0.1, ours-only after paper methods, then 0.9, 0.5
     order = [ln.split(" | ")[2] for ln in lines if ln.startswith("| 0.")]
-    assert order[:7] == ["Polytopic-VO", "CBF-MPC", "DSM", "VPF", "Safe-HDSM", "VPFM", "VPFM-QP"]
-    assert order[-1] == "my_method" and len(order) == 14
+    assert order == ["VPFM", "VPFM-QP", "VPFM", "my_method"]  # VPFM at 0.9: paper only
     footer = lines[-1]
     assert "2024-01-02" in footer and "abc1234" in footer and "CPU" in footer
     assert "numpy 2.0.0" in footer and "python-fcl 0.7.0.6" in footer

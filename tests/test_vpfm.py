@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import shapely
 
-from coord import fields, scenario as scenarios
+from coord import fields
+from coord import scenario as scenarios
 from coord.controllers import make_controller
 from coord.geometry import control_points, transform
 from coord.world import World
@@ -93,14 +94,17 @@ def _perturbed_world(path: str, radius: float, seed: int) -> World:
     return w
 
 
-@pytest.mark.parametrize("path,radius,seed", [
-    ("scenarios/antipodal.toml", 0.9, 3),
-    ("scenarios/antipodal.toml", 0.5, 4),
-    ("scenarios/dense_hexagons.toml", 0.4, 5),
-    ("scenarios/dense_hexagons.toml", 0.1, 6),
+@pytest.mark.parametrize("path,radius,seed,near_goal", [
+    ("scenarios/antipodal.toml", 0.9, 3, False),
+    ("scenarios/antipodal.toml", 0.5, 4, True),
+    ("scenarios/dense_hexagons.toml", 0.4, 5, True),
+    ("scenarios/dense_hexagons.toml", 0.1, 6, False),
 ])
-def test_vpfm_step_matches_literal_reference(path, radius, seed):
+def test_vpfm_step_matches_literal_reference(path, radius, seed, near_goal):
     world = _perturbed_world(path, radius, seed)
+    if near_goal:  # all three branches of (11) and (12)
+        world.targets[::3] = world.poses[::3] + [0.05, 0.05, 0.01]
+        world.targets[1::3] = world.poses[1::3] + [0.6, 0.6, 0.1]
     ctrl = make_controller("vpfm")
     ctrl.reset(world, np.random.default_rng(0))
     got = ctrl.command(world, 0.0).velocities
@@ -153,3 +157,52 @@ def test_wls_recovers_a_rigid_motion_exactly():
     vel = xi[:2] + xi[2] * np.column_stack([-r[:, 1], r[:, 0]])  # (15)
     got = fields.rigid_body_wls(pts, np.zeros(6, np.int64), ref, vel, rng.uniform(0.1, 5, 6), 1)
     np.testing.assert_allclose(got[0], xi, atol=1e-12)
+
+
+@pytest.mark.parametrize("option", [
+    {"no_tail_effect": True}, {"modulation_cutoff": 1.5}, {"radial_basis": True},
+    {"neighbor_velocity": "approaching_normal"}, {"combine": "angle"},
+    {"repulsion_from": "nearest"}, {"code_output_filter": True}, {"repulsion": False},
+])
+def test_each_public_code_departure_is_a_switch_that_changes_the_step(option):
+    world = _perturbed_world("scenarios/antipodal.toml", 0.9, 3)
+    world.targets[::2] = world.poses[::2] + 0.1  # near their goals: weaker, shorter repulsion
+    default, variant = make_controller("vpfm"), make_controller("vpfm", option)
+    for c in (default, variant):
+        c.reset(world, np.random.default_rng(0))
+    a, b = default.command(world, 0.0).velocities, variant.command(world, 0.0).velocities
+    assert np.all(np.isfinite(b))
+    assert np.abs(a - b).max() > 1e-6
+
+
+def test_stop_when_converged_zeroes_only_converged_robots():
+    world = _perturbed_world("scenarios/dense_hexagons.toml", 0.1, 2)
+    world.poses[0] = world.targets[0]
+    ctrl = make_controller("vpfm", {"stop_when_converged": True})
+    ctrl.reset(world, np.random.default_rng(0))
+    v = ctrl.command(world, 0.0).velocities
+    assert np.all(v[0] == 0.0) and np.abs(v[1:]).max() > 1e-3
+
+
+def test_angle_combination_equals_the_linear_average_with_one_neighbour():
+    w = _perturbed_world("scenarios/antipodal.toml", 0.3, 1)
+    keep = [0, 1]
+    w = World(polygons=[w.polygons[i] for i in keep], poses=w.poses[keep].copy(),
+              targets=w.targets[keep], v_max=w.v_max[keep], omega_max=w.omega_max[keep],
+              sensing_radius=np.full(2, 50.0), buffer=w.buffer[keep],
+              edge_points=w.edge_points, velocities=w.velocities[keep])
+    lin, ang = make_controller("vpfm"), make_controller("vpfm", {"combine": "angle"})
+    for c in (lin, ang):
+        c.reset(w, np.random.default_rng(0))
+    np.testing.assert_allclose(ang.command(w, 0).velocities, lin.command(w, 0).velocities,
+                               rtol=1e-9, atol=1e-12)
+
+
+def test_unknown_option_and_bad_value_are_clear_errors():
+    from coord.errors import CoordError
+    with pytest.raises(CoordError, match="unknown key"):
+        make_controller("vpfm", {"gain": 2.0})
+    with pytest.raises(CoordError, match="beta"):
+        make_controller("vpfm", {"beta": -1.0})
+    with pytest.raises(CoordError, match="known: .*vpfm"):
+        make_controller("vfpm")

@@ -1,0 +1,320 @@
+"""Collision and distance queries between posed polygon robots, static walls and a circular user.
+
+The one module that talks to python-fcl. Every 2D shape is an FCL shape extruded along z and
+centred on z = 0; all FCL objects are built once and `set_poses` only moves them.
+
+Conventions
+- A polygon is split into convex pieces (itself if convex, else a constrained Delaunay
+  triangulation greedily merged into convex parts), because an `fcl.Convex` silently acts as
+  the convex hull of its vertices. Distances are minima over pieces.
+- Distances are signed. Separated: the Euclidean distance, with nearest points (world frame)
+  on the two boundaries. Overlapping: < 0; for two convex shapes minus the penetration depth,
+  for non-convex ones the most negative over piece pairs (only the sign matters); the points
+  are then FCL's penetration witness points.
+- A pair collides iff its distance is <= TOUCH_TOL (1e-12): touching counts as colliding.
+- The user is a circle; it takes part once `set_poses` has given it a position.
+
+FCL findings this design works around (python-fcl 0.7.0.11)
+- libccd GJK distance between prisms of *different* heights is often wrong (too large, by up
+  to the separation) once the gap exceeds the prism size (FCL issue #508), and python-fcl's
+  `DistanceRequest(gjk_solver_type=...)` lands in the C++ `rel_err` argument, so the INDEP
+  solver cannot be chosen for distances. Hence one half-height H for every prism, H at least
+  every diameter (smaller H lets EPA resolve penetration along z).
+- GST_INDEP collide misses ~0.1 % of real overlaps; libccd collide misses some exact touches.
+  GJK distance to an fcl.Cylinder is only accurate to ~5e-5. So FCL collide serves only as a
+  filter, on proxies inflated by _PAD; the verdict is the distance sign, and the user's
+  distance is that to its centre (a vertical segment) minus the radius, exact.
+- The broadphase box of a rotated object is a cube of half-size `aabb_radius`, half the 3D
+  diagonal of the local box, so a tall prism's box dwarfs its footprint. The tree therefore
+  holds thin proxies (inflated convex hulls); tall pieces are posed lazily when queried.
+  Walls are baked into world coordinates (identity rotation, tight boxes).
+- Callbacks get fresh wrapper objects: the owner is found from the geometry of the contact FCL
+  reports (one geometry instance per object). `update()` must follow every move.
+
+Timings (one thread; random robots of circumradius 0.5 with 3-7 sides, none overlapping,
+nearest neighbours 0.05-0.5 apart):
+  N = 20: set_poses 45 us, colliding_pairs 90 us, any_collision 85 us, min_distance 130 us.
+  N = 50: set_poses 105 us, colliding_pairs 230 us, any_collision 220 us, min_distance 300 us.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal, NamedTuple
+
+import fcl
+import numpy as np
+import shapely
+
+from coord.geometry import Polygon, transform
+
+TOUCH_TOL = 1e-12  # a pair at most this far apart collides
+_PAD = 1e-5  # proxy inflation (m): the collide filter must not miss touching pairs
+_USER_PAD = 1e-4  # the same for the user's cylinder, whose GJK is less accurate
+Kind = Literal["robot", "wall", "user"]
+_KINDS: tuple[Kind, ...] = ("robot", "wall", "user")
+
+
+class Contact(NamedTuple):
+    """Robot `a` touches or overlaps robot `b` (a < b), wall `b`, or the user (b = 0)."""
+
+    a: int
+    b: int
+    kind: Kind
+
+
+def convex_pieces(poly: shapely.Polygon) -> list[np.ndarray]:
+    """Convex pieces (CCW vertices, (M, 2) each) whose union is the simple polygon `poly`."""
+    hull = poly.convex_hull
+    if hull.area - poly.area <= 1e-12 * hull.area:
+        return [_ccw(hull)]
+    tris = shapely.get_parts(shapely.constrained_delaunay_triangles(poly))
+    pieces = [t for t in tris if poly.contains(t.representative_point())]
+    merged = True
+    while merged:  # merge two pieces sharing an edge while their union stays convex
+        merged = False
+        corners = [set(p.exterior.coords) for p in pieces]
+        for a in range(len(pieces)):
+            for b in range(a + 1, len(pieces)):
+                if len(corners[a] & corners[b]) < 2:
+                    continue
+                union = pieces[a].union(pieces[b])
+                hull = union.convex_hull
+                if union.geom_type == "Polygon" and hull.area - union.area <= 1e-9 * hull.area:
+                    pieces[a] = hull
+                    del pieces[b]
+                    merged = True
+                    break
+            if merged:
+                break
+    return [_ccw(p) for p in pieces]
+
+
+def _ccw(p: shapely.Polygon) -> np.ndarray:
+    return np.asarray(shapely.orient_polygons(p).exterior.coords)[:-1]
+
+
+def _prism(v: np.ndarray, half_height: float) -> fcl.Convex:
+    """Convex CCW polygon (M, 2) extruded to z in [-h, h], faces outward."""
+    m = len(v)
+    z = np.full((m, 1), half_height)
+    faces = [m, *range(m - 1, -1, -1), m, *range(m, 2 * m)]
+    for i in range(m):
+        faces += [4, i, (i + 1) % m, m + (i + 1) % m, m + i]
+    return fcl.Convex(np.vstack([np.hstack([v, -z]), np.hstack([v, z])]), m + 2, np.array(faces))
+
+
+def _diameter(v: np.ndarray) -> float:
+    return float(np.max(np.hypot(*(v[:, None] - v[None]).transpose(2, 0, 1))))
+
+
+def _quat(phi: float) -> tuple[float, float, float, float]:
+    return (math.cos(0.5 * phi), 0.0, 0.0, math.sin(0.5 * phi))
+
+
+class CollisionWorld:
+    """Robots (posed every step), static walls and an optional circular user, all in FCL."""
+
+    def __init__(self, robots: list[Polygon], walls: list[tuple[Polygon, np.ndarray]] | None = None,
+                 user_radius: float | None = None):
+        if not robots:
+            raise ValueError("a CollisionWorld needs at least one robot")
+        self.n, self.user_radius = len(robots), user_radius
+        self._wall_shapes = [shapely.Polygon(transform(p.vertices, np.asarray(q, float)))
+                             for p, q in walls or []]  # walls baked into world coordinates
+        wall_parts = [convex_pieces(w) for w in self._wall_shapes]
+        h = max([1.0, 2.0 * (user_radius or 0.0)] + [_diameter(r.vertices) for r in robots]
+                + [_diameter(v) for parts in wall_parts for v in parts])  # one for all prisms
+        self._owner: dict[int, tuple[Kind, int, fcl.CollisionObject]] = {}
+        self._proxy = [self._object(_prism(_ccw(r.to_shapely().convex_hull.buffer(
+            _PAD, join_style="mitre")), 0.05 * _diameter(r.vertices)), "robot", i)
+            for i, r in enumerate(robots)]
+        self._pieces = [[fcl.CollisionObject(_prism(v, h)) for v in convex_pieces(r.to_shapely())]
+                        for r in robots]
+        lo, hi = (np.array([f(r.vertices, axis=0) for r in robots]) for f in (np.min, np.max))
+        self._centre = 0.5 * (lo + hi)  # body-frame bounding circles (centre, radius)
+        m = max(len(r.vertices) for r in robots)  # vertices padded by repeating the first
+        body = np.array([np.vstack([r.vertices, np.repeat(r.vertices[:1], m - len(r.vertices), 0),
+                                    c]) for r, c in zip(robots, self._centre)])
+        self._body_x, self._body_y = body[..., 0], body[..., 1]
+        self._rho = np.array([np.hypot(*(r.vertices - c).T).max()
+                              for r, c in zip(robots, self._centre)])
+        self._robots = fcl.DynamicAABBTreeCollisionManager()
+        self._robots.registerObjects(self._proxy)
+        self._robots.setup()
+        self._wall_pieces = [[self._object(_prism(v, h), "wall", w) for v in parts]
+                             for w, parts in enumerate(wall_parts)]
+        self._wall_rings = [w.exterior for w in self._wall_shapes]
+        shapely.prepare(self._wall_shapes + self._wall_rings)
+        self._walls = fcl.DynamicAABBTreeCollisionManager()
+        if wall_parts:
+            self._walls.registerObjects([o for parts in self._wall_pieces for o in parts])
+            self._walls.setup()
+        self._user_xy = None
+        if user_radius is not None:
+            self._user = self._object(fcl.Cylinder(user_radius + _USER_PAD, 2 * h), "user", 0)
+            axis = fcl.Convex(np.array([[0.0, 0.0, -h], [0.0, 0.0, h]]), 0, np.zeros(0, int))
+            self._user_axis = fcl.CollisionObject(axis)
+        self._iu, self._ju = iu, ju = np.triu_indices(self.n, 1)
+        self._rho_sum = self._rho[iu] + self._rho[ju]
+        n_w, n_u = len(wall_parts), self.n if user_radius is not None else 0
+        self._slots = (np.concatenate([iu, np.repeat(np.arange(self.n), n_w), np.arange(n_u)]),
+                       np.concatenate([ju, np.tile(np.arange(n_w), self.n), np.zeros(n_u, int)]),
+                       np.repeat([0, 1, 2], [len(iu), self.n * n_w, n_u]))
+        self._creq = fcl.CollisionRequest()
+        self._sreq, self._ureq = fcl.DistanceRequest(True, True), fcl.DistanceRequest()
+        self._t = np.zeros(3)
+        self.set_poses(np.zeros((self.n, 3)))
+
+    def _object(self, geom: fcl.CollisionGeometry, kind: Kind, index: int) -> fcl.CollisionObject:
+        """An object whose owner callbacks can recover from its (unique) geometry."""
+        obj = fcl.CollisionObject(geom)
+        self._owner[id(geom)] = (kind, index, obj)
+        return obj
+
+    def set_poses(self, poses: np.ndarray, user_xy: np.ndarray | None = None) -> None:
+        """Move all robots to poses (N, 3) and, if given, the user to user_xy (2,)."""
+        poses = np.array(poses, dtype=float)
+        if poses.shape != (self.n, 3):
+            raise ValueError(f"poses must have shape ({self.n}, 3), got {poses.shape}")
+        self._poses, self._stale, t = poses, [True] * self.n, self._t
+        for obj, (x, y, phi) in zip(self._proxy, poses.tolist()):
+            obj.setQuatRotation(_quat(phi))
+            t[0], t[1] = x, y
+            obj.setTranslation(t)
+        self._robots.update()  # a stale tree misses collisions
+        if user_xy is not None and self.user_radius is not None:
+            self._user_xy = np.array(user_xy, dtype=float).reshape(2)
+            for obj in (self._user, self._user_axis):
+                obj.setTranslation(np.array([*self._user_xy, 0.0]))
+
+    def _robot_pieces(self, i: int) -> list[fcl.CollisionObject]:
+        """The tall pieces of robot i, posed on first use after `set_poses`."""
+        if self._stale[i]:
+            x, y, phi = self._poses[i].tolist()
+            q, t = _quat(phi), np.array([x, y, 0.0])
+            for obj in self._pieces[i]:
+                obj.setQuatRotation(q)
+                obj.setTranslation(t)
+            self._stale[i] = False
+        return self._pieces[i]
+
+    def _parts(self, kind: Kind, b: int) -> list[fcl.CollisionObject]:
+        if kind == "robot":
+            return self._robot_pieces(b)
+        return self._wall_pieces[b] if kind == "wall" else [self._user_axis]
+
+    def _on_collide(self, o1: fcl.CollisionObject, o2: fcl.CollisionObject, data: tuple) -> bool:
+        """Broadphase callback: proxies that FCL finds colliding are checked exactly."""
+        found, stop = data
+        res = fcl.CollisionResult()
+        if not fcl.collide(o1, o2, self._creq, res):
+            return False
+        e1, e2 = (self._owner[id(g)] for g in (res.contacts[0].o1, res.contacts[0].o2))
+        if e1[0] != "robot":
+            e1, e2 = e2, e1
+        (_, a, _), (kind, b, obj) = e1, e2
+        if kind == "robot":
+            a, b = min(a, b), max(a, b)
+        contact = Contact(a, b, kind)
+        if contact in found:
+            return False
+        others = [obj] if kind == "wall" else self._parts(kind, b)
+        reach = TOUCH_TOL + (self.user_radius if kind == "user" else 0.0)
+        if any(fcl.distance(p, q, self._ureq) <= reach
+               for p in self._robot_pieces(a) for q in others):
+            found.add(contact)
+            return stop
+        return False
+
+    def _collide(self, stop: bool) -> set[Contact]:
+        found: set[Contact] = set()
+        self._robots.collide((found, stop), self._on_collide)
+        if self._wall_shapes and not (stop and found):
+            self._robots.collide(self._walls, (found, stop), self._on_collide)
+        if self._user_xy is not None and not (stop and found):
+            self._robots.collide(self._user, (found, stop), self._on_collide)
+        return found
+
+    def colliding_pairs(self) -> list[Contact]:
+        """All contacts, sorted: robot pairs, then robot-wall, then robot-user."""
+        return sorted(self._collide(False), key=lambda c: (_KINDS.index(c.kind), c.a, c.b))
+
+    def any_collision(self) -> bool:
+        """Whether any robot touches another robot, a wall or the user (stops at the first)."""
+        return bool(self._collide(True))
+
+    def _distance(self, a: int, kind: Kind, b: int) -> tuple[float, np.ndarray, np.ndarray]:
+        best = (math.inf, np.full(2, np.nan), np.full(2, np.nan))
+        for p in self._robot_pieces(a):
+            for q in self._parts(kind, b):
+                res = fcl.DistanceResult()
+                d = fcl.distance(p, q, self._sreq, res)
+                if d < best[0]:
+                    best = (d, res.nearest_points[0][:2], res.nearest_points[1][:2])
+        if kind != "user":
+            return best
+        d, p, q = best  # q is the user's centre: move it onto the circle, toward p
+        gap = float(np.hypot(*(p - q)))
+        q = q + (p - q) * (self.user_radius / gap) if gap > 0 else q
+        return d - self.user_radius, p, q
+
+    def distance(self, i: int, j: int) -> tuple[float, np.ndarray, np.ndarray]:
+        """Signed distance between robots i and j, nearest points on i and on j (world)."""
+        return self._distance(i, "robot", j)
+
+    def wall_distance(self, i: int, w: int) -> tuple[float, np.ndarray, np.ndarray]:
+        """Signed distance between robot i and wall w, nearest points on each."""
+        return self._distance(i, "wall", w)
+
+    def user_distance(self, i: int) -> tuple[float, np.ndarray, np.ndarray]:
+        """Signed distance between robot i and the user circle, nearest points on each."""
+        if self._user_xy is None:
+            raise ValueError("the user has no position (pass user_xy to set_poses)")
+        return self._distance(i, "user", 0)
+
+    def min_distance(self) -> float:
+        """Smallest signed distance over robot-robot, robot-wall and robot-user pairs.
+
+        Pairs are visited in order of a lower bound, and the search stops once the bound
+        reaches the best distance found. Bounds: the bounding-circle gap (for walls the circle
+        centre's signed distance to the wall minus the radius), for robot pairs that come into
+        question raised to the gap between their projections on the line through the centres.
+        inf if there is no pair.
+        """
+        p = self._poses
+        c, s = np.cos(p[:, 2:]), np.sin(p[:, 2:])
+        x = p[:, :1] + c * self._body_x - s * self._body_y  # (N, M + 1), last: circle centre
+        y = p[:, 1:2] + s * self._body_x + c * self._body_y
+        cx, cy, iu, ju = x[:, -1], y[:, -1], self._iu, self._ju
+        dx, dy = cx[ju] - cx[iu], cy[ju] - cy[iu]
+        norm = np.hypot(dx, dy)
+        bounds = [norm - self._rho_sum]
+        if self._wall_shapes:
+            xy = np.column_stack([cx, cy])
+            pts = shapely.points(xy)
+            sd = np.stack([np.where(shapely.contains_xy(w, xy), -1.0, 1.0)
+                           * shapely.distance(ring, pts)
+                           for w, ring in zip(self._wall_shapes, self._wall_rings)], 1)
+            bounds.append((sd - self._rho[:, None]).ravel())
+        if self._user_xy is not None:  # the user's slots come last
+            bounds.append(np.hypot(cx - self._user_xy[0], cy - self._user_xy[1])
+                          - self._rho - self.user_radius)
+        bound = np.concatenate(bounds)
+        a, b, kind = self._slots
+        k = int(np.argmin(bound)) if len(bound) else 0
+        if not len(bound) or bound[k] == math.inf:
+            return math.inf
+        best = self._distance(int(a[k]), _KINDS[kind[k]], int(b[k]))[0]
+        todo = np.flatnonzero(bound < best)
+        pair = todo[todo < len(iu)]
+        if len(pair):
+            i, j, n = iu[pair], ju[pair], norm[pair]
+            ux, uy = (np.stack([dx[pair], dy[pair]]) / np.where(n > 0, n, np.inf))[:, :, None]
+            gap = (x[j] * ux + y[j] * uy).min(1) - (x[i] * ux + y[i] * uy).max(1)
+            bound[pair] = np.maximum(bound[pair], np.where(n > 0, gap, -np.inf))
+        for k in todo[np.argsort(bound[todo])].tolist():
+            if bound[k] >= best:
+                break
+            best = min(best, self._distance(int(a[k]), _KINDS[kind[k]], int(b[k]))[0])
+        return best
