@@ -1,40 +1,39 @@
 """Collision and distance queries between posed polygon robots, static walls and a circular user.
 
-The one module that talks to python-fcl. Every 2D shape is an FCL shape extruded along z and
-centred on z = 0; all FCL objects are built once and `set_poses` only moves them.
+The one module that talks to python-fcl. All FCL objects are built once; `set_poses` only
+moves them (the objects a query needs are posed lazily on first use after a move).
 
 Conventions
-- A polygon is split into convex pieces (itself if convex, else a constrained Delaunay
-  triangulation greedily merged into convex parts), because an `fcl.Convex` silently acts as
-  the convex hull of its vertices. Distances are minima over pieces.
 - Distances are signed. Separated: the Euclidean distance, with nearest points (world frame)
-  on the two boundaries. Overlapping: < 0; for two convex shapes minus the penetration depth,
-  for non-convex ones the most negative over piece pairs (only the sign matters); the points
-  are then FCL's penetration witness points.
+  on the two boundaries. Overlapping: <= 0; minus the penetration depth for convex shapes,
+  the most negative over convex piece pairs for non-convex ones (then only the sign matters);
+  the points are then FCL's penetration witness points.
 - A pair collides iff its distance is <= TOUCH_TOL (1e-12): touching counts as colliding.
-- The user is a circle; it takes part once `set_poses` has given it a position.
+- Contacts are `Contact(a, b, kind)`: robot a with robot b (a < b), wall b or the user (b = 0).
+  The user (a circle) takes part once `set_poses` has given it a position.
 
-FCL findings this design works around (python-fcl 0.7.0.11)
-- libccd GJK distance between prisms of *different* heights is often wrong (too large, by up
-  to the separation) once the gap exceeds the prism size (FCL issue #508), and python-fcl's
-  `DistanceRequest(gjk_solver_type=...)` lands in the C++ `rel_err` argument, so the INDEP
-  solver cannot be chosen for distances. Hence one half-height H for every prism, H at least
-  every diameter (smaller H lets EPA resolve penetration along z).
-- GST_INDEP collide misses ~0.1 % of real overlaps; libccd collide misses some exact touches.
-  GJK distance to an fcl.Cylinder is only accurate to ~5e-5. So FCL collide serves only as a
-  filter, on proxies inflated by _PAD; the verdict is the distance sign, and the user's
-  distance is that to its centre (a vertical segment) minus the radius, exact.
-- The broadphase box of a rotated object is a cube of half-size `aabb_radius`, half the 3D
-  diagonal of the local box, so a tall prism's box dwarfs its footprint. The tree therefore
-  holds thin proxies (inflated convex hulls); tall pieces are posed lazily when queried.
-  Walls are baked into world coordinates (identity rotation, tight boxes).
-- Callbacks get fresh wrapper objects: the owner is found from the geometry of the contact FCL
-  reports (one geometry instance per object). `update()` must follow every move.
+How the shapes live in FCL, and the python-fcl 0.7 findings behind it
+- Separation: each polygon is a flat BVHModel (its constrained Delaunay triangles at z = 0),
+  the user's centre a one-point BVH. Mesh distance is exact (closed-form triangle distance)
+  and 0 on any overlap. libccd GJK distance between Convex prisms is not: about 1 pair in
+  1e4 comes out several % too large (FCL #508), far more often if the prism heights differ,
+  and python-fcl's `DistanceRequest(gjk_solver_type=...)` lands in the C++ `rel_err`
+  argument, so the INDEP solver cannot be chosen. GJK to an fcl.Cylinder errs by ~5e-5.
+- Penetration depth: convex pieces (a triangulation greedily merged; an fcl.Convex acts as the
+  hull of its vertices) as Convex prisms of one common half-height, at least every diameter:
+  a lower one lets EPA resolve the overlap along z. The user is then a vertical segment.
+- Broadphase: a DynamicAABBTreeCollisionManager of thin prisms of each robot's convex hull,
+  inflated by _PAD (update() after every move; a stale tree misses collisions), and one of
+  the walls' prisms (baked into world coordinates: tight boxes). A rotated object's box is a
+  cube of half-size `aabb_radius` (half its 3D local diagonal), hence thin proxies. FCL
+  collide only filters: GST_INDEP misses ~0.1 % of real overlaps, libccd some exact touches
+  (the padding catches those); the verdict is the mesh distance. Callbacks get fresh wrapper
+  objects; the owner is found from the geometry of the contact FCL reports.
 
-Timings (one thread; random robots of circumradius 0.5 with 3-7 sides, none overlapping,
-nearest neighbours 0.05-0.5 apart):
-  N = 20: set_poses 45 us, colliding_pairs 90 us, any_collision 85 us, min_distance 130 us.
-  N = 50: set_poses 105 us, colliding_pairs 230 us, any_collision 220 us, min_distance 300 us.
+Timings (one thread, machine shared with other jobs; regular 3-7-gons of circumradius 0.5 on
+a grid of spacing 1.1, none overlapping, plus a wall and the user):
+  N = 20: set_poses 30-60 us, colliding_pairs 70-120 us, min_distance 150-250 us.
+  N = 50: set_poses 75-120 us, colliding_pairs 150-400 us, min_distance 250-400 us.
 """
 
 from __future__ import annotations
@@ -49,8 +48,8 @@ import shapely
 from coord.geometry import Polygon, transform
 
 TOUCH_TOL = 1e-12  # a pair at most this far apart collides
-_PAD = 1e-5  # proxy inflation (m): the collide filter must not miss touching pairs
-_USER_PAD = 1e-4  # the same for the user's cylinder, whose GJK is less accurate
+_PAD = 1e-5  # proxy inflation (m), so the collide filter cannot miss touching pairs
+_USER_PAD = 1e-4  # the same for the user's cylinder
 Kind = Literal["robot", "wall", "user"]
 _KINDS: tuple[Kind, ...] = ("robot", "wall", "user")
 
@@ -63,14 +62,18 @@ class Contact(NamedTuple):
     kind: Kind
 
 
+def triangles(poly: shapely.Polygon) -> list[shapely.Polygon]:
+    """Constrained Delaunay triangles of a simple polygon (those inside it)."""
+    tris = shapely.get_parts(shapely.constrained_delaunay_triangles(poly))
+    return [t for t in tris if poly.contains(t.representative_point())]
+
+
 def convex_pieces(poly: shapely.Polygon) -> list[np.ndarray]:
     """Convex pieces (CCW vertices, (M, 2) each) whose union is the simple polygon `poly`."""
     hull = poly.convex_hull
     if hull.area - poly.area <= 1e-12 * hull.area:
         return [_ccw(hull)]
-    tris = shapely.get_parts(shapely.constrained_delaunay_triangles(poly))
-    pieces = [t for t in tris if poly.contains(t.representative_point())]
-    merged = True
+    pieces, merged = triangles(poly), True
     while merged:  # merge two pieces sharing an edge while their union stays convex
         merged = False
         corners = [set(p.exterior.coords) for p in pieces]
@@ -81,9 +84,8 @@ def convex_pieces(poly: shapely.Polygon) -> list[np.ndarray]:
                 union = pieces[a].union(pieces[b])
                 hull = union.convex_hull
                 if union.geom_type == "Polygon" and hull.area - union.area <= 1e-9 * hull.area:
-                    pieces[a] = hull
+                    pieces[a], merged = hull, True
                     del pieces[b]
-                    merged = True
                     break
             if merged:
                 break
@@ -104,6 +106,20 @@ def _prism(v: np.ndarray, half_height: float) -> fcl.Convex:
     return fcl.Convex(np.vstack([np.hstack([v, -z]), np.hstack([v, z])]), m + 2, np.array(faces))
 
 
+def _mesh(tris: list[np.ndarray]) -> fcl.CollisionObject:
+    """Flat triangle mesh at z = 0 from triangles (3, 2)."""
+    verts = np.vstack([np.hstack([t, np.zeros((3, 1))]) for t in tris])
+    model = fcl.BVHModel()
+    model.beginModel(len(tris), len(verts))
+    model.addSubModel(verts, np.arange(len(verts)).reshape(-1, 3))
+    model.endModel()
+    return fcl.CollisionObject(model)
+
+
+def _flat(poly: shapely.Polygon) -> fcl.CollisionObject:
+    return _mesh([np.asarray(t.exterior.coords)[:3] for t in triangles(poly)])
+
+
 def _diameter(v: np.ndarray) -> float:
     return float(np.max(np.hypot(*(v[:, None] - v[None]).transpose(2, 0, 1))))
 
@@ -120,41 +136,44 @@ class CollisionWorld:
         if not robots:
             raise ValueError("a CollisionWorld needs at least one robot")
         self.n, self.user_radius = len(robots), user_radius
+        shapes = [r.to_shapely() for r in robots]
         self._wall_shapes = [shapely.Polygon(transform(p.vertices, np.asarray(q, float)))
                              for p, q in walls or []]  # walls baked into world coordinates
         wall_parts = [convex_pieces(w) for w in self._wall_shapes]
         h = max([1.0, 2.0 * (user_radius or 0.0)] + [_diameter(r.vertices) for r in robots]
                 + [_diameter(v) for parts in wall_parts for v in parts])  # one for all prisms
         self._owner: dict[int, tuple[Kind, int, fcl.CollisionObject]] = {}
-        self._proxy = [self._object(_prism(_ccw(r.to_shapely().convex_hull.buffer(
-            _PAD, join_style="mitre")), 0.05 * _diameter(r.vertices)), "robot", i)
-            for i, r in enumerate(robots)]
-        self._pieces = [[fcl.CollisionObject(_prism(v, h)) for v in convex_pieces(r.to_shapely())]
-                        for r in robots]
-        lo, hi = (np.array([f(r.vertices, axis=0) for r in robots]) for f in (np.min, np.max))
-        self._centre = 0.5 * (lo + hi)  # body-frame bounding circles (centre, radius)
-        m = max(len(r.vertices) for r in robots)  # vertices padded by repeating the first
-        body = np.array([np.vstack([r.vertices, np.repeat(r.vertices[:1], m - len(r.vertices), 0),
-                                    c]) for r, c in zip(robots, self._centre)])
-        self._body_x, self._body_y = body[..., 0], body[..., 1]
-        self._rho = np.array([np.hypot(*(r.vertices - c).T).max()
-                              for r, c in zip(robots, self._centre)])
+        self._proxy = [self._object(_prism(_ccw(s.convex_hull.buffer(_PAD, join_style="mitre")),
+                                           0.05 * _diameter(r.vertices)), "robot", i)
+                       for i, (r, s) in enumerate(zip(robots, shapes))]
         self._robots = fcl.DynamicAABBTreeCollisionManager()
         self._robots.registerObjects(self._proxy)
         self._robots.setup()
-        self._wall_pieces = [[self._object(_prism(v, h), "wall", w) for v in parts]
-                             for w, parts in enumerate(wall_parts)]
-        self._wall_rings = [w.exterior for w in self._wall_shapes]
-        shapely.prepare(self._wall_shapes + self._wall_rings)
+        self._objs = {False: [[_flat(s)] for s in shapes],  # robot i's objects, posed lazily
+                      True: [[fcl.CollisionObject(_prism(v, h)) for v in convex_pieces(s)]
+                             for s in shapes]}
+        self._wall_objs = {False: [[_flat(w)] for w in self._wall_shapes],
+                           True: [[self._object(_prism(v, h), "wall", w) for v in parts]
+                                  for w, parts in enumerate(wall_parts)]}
         self._walls = fcl.DynamicAABBTreeCollisionManager()
         if wall_parts:
-            self._walls.registerObjects([o for parts in self._wall_pieces for o in parts])
+            self._walls.registerObjects([o for parts in self._wall_objs[True] for o in parts])
             self._walls.setup()
+        self._wall_rings = [w.exterior for w in self._wall_shapes]
+        shapely.prepare(self._wall_shapes + self._wall_rings)
         self._user_xy = None
         if user_radius is not None:
             self._user = self._object(fcl.Cylinder(user_radius + _USER_PAD, 2 * h), "user", 0)
             axis = fcl.Convex(np.array([[0.0, 0.0, -h], [0.0, 0.0, h]]), 0, np.zeros(0, int))
-            self._user_axis = fcl.CollisionObject(axis)
+            self._user_objs = {False: [_mesh([np.zeros((3, 2))])],  # its centre
+                               True: [fcl.CollisionObject(axis)]}
+        lo, hi = (np.array([f(r.vertices, axis=0) for r in robots]) for f in (np.min, np.max))
+        centre = 0.5 * (lo + hi)  # body-frame bounding circles
+        self._rho = np.array([np.hypot(*(r.vertices - c).T).max() for r, c in zip(robots, centre)])
+        m = max(len(r.vertices) for r in robots)  # vertices padded by repeating the first
+        body = np.array([np.vstack([r.vertices, np.repeat(r.vertices[:1], m - len(r.vertices), 0),
+                                    c]) for r, c in zip(robots, centre)])  # last: the centre
+        self._body_x, self._body_y = body[..., 0], body[..., 1]
         self._iu, self._ju = iu, ju = np.triu_indices(self.n, 1)
         self._rho_sum = self._rho[iu] + self._rho[ju]
         n_w, n_u = len(wall_parts), self.n if user_radius is not None else 0
@@ -162,7 +181,7 @@ class CollisionWorld:
                        np.concatenate([ju, np.tile(np.arange(n_w), self.n), np.zeros(n_u, int)]),
                        np.repeat([0, 1, 2], [len(iu), self.n * n_w, n_u]))
         self._creq = fcl.CollisionRequest()
-        self._sreq, self._ureq = fcl.DistanceRequest(True, True), fcl.DistanceRequest()
+        self._sreq, self._ureq = fcl.DistanceRequest(True, True), fcl.DistanceRequest(True)
         self._t = np.zeros(3)
         self.set_poses(np.zeros((self.n, 3)))
 
@@ -177,35 +196,35 @@ class CollisionWorld:
         poses = np.array(poses, dtype=float)
         if poses.shape != (self.n, 3):
             raise ValueError(f"poses must have shape ({self.n}, 3), got {poses.shape}")
-        self._poses, self._stale, t = poses, [True] * self.n, self._t
+        self._poses, self._posed, t = poses, set(), self._t
         for obj, (x, y, phi) in zip(self._proxy, poses.tolist()):
             obj.setQuatRotation(_quat(phi))
             t[0], t[1] = x, y
             obj.setTranslation(t)
-        self._robots.update()  # a stale tree misses collisions
+        self._robots.update()
         if user_xy is not None and self.user_radius is not None:
             self._user_xy = np.array(user_xy, dtype=float).reshape(2)
-            for obj in (self._user, self._user_axis):
+            for obj in (self._user, *self._user_objs[False], *self._user_objs[True]):
                 obj.setTranslation(np.array([*self._user_xy, 0.0]))
 
-    def _robot_pieces(self, i: int) -> list[fcl.CollisionObject]:
-        """The tall pieces of robot i, posed on first use after `set_poses`."""
-        if self._stale[i]:
-            x, y, phi = self._poses[i].tolist()
+    def _parts(self, kind: Kind, b: int, pieces: bool) -> list[fcl.CollisionObject]:
+        """Robot b's / wall b's / the user's mesh (pieces=False) or convex prisms (True)."""
+        if kind == "wall":
+            return self._wall_objs[pieces][b]
+        if kind == "user":
+            return self._user_objs[pieces]
+        objs = self._objs[pieces][b]
+        if (b, pieces) not in self._posed:
+            x, y, phi = self._poses[b].tolist()
             q, t = _quat(phi), np.array([x, y, 0.0])
-            for obj in self._pieces[i]:
+            for obj in objs:
                 obj.setQuatRotation(q)
                 obj.setTranslation(t)
-            self._stale[i] = False
-        return self._pieces[i]
-
-    def _parts(self, kind: Kind, b: int) -> list[fcl.CollisionObject]:
-        if kind == "robot":
-            return self._robot_pieces(b)
-        return self._wall_pieces[b] if kind == "wall" else [self._user_axis]
+            self._posed.add((b, pieces))
+        return objs
 
     def _on_collide(self, o1: fcl.CollisionObject, o2: fcl.CollisionObject, data: tuple) -> bool:
-        """Broadphase callback: proxies that FCL finds colliding are checked exactly."""
+        """Broadphase callback: proxies FCL finds colliding are decided by the mesh distance."""
         found, stop = data
         res = fcl.CollisionResult()
         if not fcl.collide(o1, o2, self._creq, res):
@@ -213,19 +232,16 @@ class CollisionWorld:
         e1, e2 = (self._owner[id(g)] for g in (res.contacts[0].o1, res.contacts[0].o2))
         if e1[0] != "robot":
             e1, e2 = e2, e1
-        (_, a, _), (kind, b, obj) = e1, e2
-        if kind == "robot":
-            a, b = min(a, b), max(a, b)
-        contact = Contact(a, b, kind)
+        (_, a, _), (kind, b, _) = e1, e2
+        contact = Contact(min(a, b), max(a, b), kind) if kind == "robot" else Contact(a, b, kind)
         if contact in found:
             return False
-        others = [obj] if kind == "wall" else self._parts(kind, b)
         reach = TOUCH_TOL + (self.user_radius if kind == "user" else 0.0)
-        if any(fcl.distance(p, q, self._ureq) <= reach
-               for p in self._robot_pieces(a) for q in others):
-            found.add(contact)
-            return stop
-        return False
+        if fcl.distance(self._parts("robot", a, False)[0], self._parts(kind, b, False)[0],
+                        self._ureq) > reach:
+            return False
+        found.add(contact)
+        return stop
 
     def _collide(self, stop: bool) -> set[Contact]:
         found: set[Contact] = set()
@@ -245,19 +261,21 @@ class CollisionWorld:
         return bool(self._collide(True))
 
     def _distance(self, a: int, kind: Kind, b: int) -> tuple[float, np.ndarray, np.ndarray]:
-        best = (math.inf, np.full(2, np.nan), np.full(2, np.nan))
-        for p in self._robot_pieces(a):
-            for q in self._parts(kind, b):
-                res = fcl.DistanceResult()
-                d = fcl.distance(p, q, self._sreq, res)
-                if d < best[0]:
-                    best = (d, res.nearest_points[0][:2], res.nearest_points[1][:2])
+        res = fcl.DistanceResult()
+        d = fcl.distance(self._parts("robot", a, False)[0], self._parts(kind, b, False)[0],
+                         self._ureq, res)
+        p, q = res.nearest_points[0][:2], res.nearest_points[1][:2]
+        if d <= TOUCH_TOL:  # the meshes overlap: depth from the convex prisms (EPA)
+            for pa in self._parts("robot", a, True):
+                for pb in self._parts(kind, b, True):
+                    res = fcl.DistanceResult()
+                    e = fcl.distance(pa, pb, self._sreq, res)
+                    if e < d:
+                        d, p, q = e, res.nearest_points[0][:2], res.nearest_points[1][:2]
         if kind != "user":
-            return best
-        d, p, q = best  # q is the user's centre: move it onto the circle, toward p
-        gap = float(np.hypot(*(p - q)))
-        q = q + (p - q) * (self.user_radius / gap) if gap > 0 else q
-        return d - self.user_radius, p, q
+            return d, p, q
+        gap = float(np.hypot(*(p - q)))  # q is the user's centre: move it onto the circle
+        return d - self.user_radius, p, q + (p - q) * (self.user_radius / gap) if gap else q
 
     def distance(self, i: int, j: int) -> tuple[float, np.ndarray, np.ndarray]:
         """Signed distance between robots i and j, nearest points on i and on j (world)."""
@@ -301,10 +319,10 @@ class CollisionWorld:
             bounds.append(np.hypot(cx - self._user_xy[0], cy - self._user_xy[1])
                           - self._rho - self.user_radius)
         bound = np.concatenate(bounds)
-        a, b, kind = self._slots
-        k = int(np.argmin(bound)) if len(bound) else 0
-        if not len(bound) or bound[k] == math.inf:
+        if not len(bound):
             return math.inf
+        a, b, kind = self._slots
+        k = int(np.argmin(bound))
         best = self._distance(int(a[k]), _KINDS[kind[k]], int(b[k]))[0]
         todo = np.flatnonzero(bound < best)
         pair = todo[todo < len(iu)]

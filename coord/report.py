@@ -132,7 +132,7 @@ def _sortable(v: Any) -> tuple[int, float, str]:
 
 
 def _fmt_tpi(v: float) -> str:
-    return f"{v:.3f}" if v >= 0.01 else f"{v:.4f}" if v >= 1e-4 else f"{v:.1e}"
+    return f"{v:.3f}" if v >= 0.01 else f"{v:.2g}" if v >= 1e-4 else f"{v:.1e}"
 
 
 def _ours(name: str, agg: dict[str, Any] | None) -> str:

@@ -120,6 +120,26 @@ def test_convex_pieces_cover_polygon():
         assert len(pieces) <= len(poly.exterior.coords) - 3
 
 
+def test_gjk_distance_regression():
+    """A pair whose libccd GJK distance between convex prisms comes out 0.0545 too large."""
+    a = Polygon.from_vertices([
+        (0.43150809103279375, 0.14126533143244474), (0.21437556925975815, 0.2647756678177007),
+        (-0.08995726980043228, 0.36689970671910904), (-0.5908107217022033, 0.6758718107874114),
+        (-0.36411951993969155, -0.15695895994140308), (-0.3741310118300153, -0.9167135985509182),
+        (-0.051481168011186615, -0.2563182484862863)])
+    b = Polygon.from_vertices([
+        (0.6594118925741337, 0.048272235384372184), (-0.3761613325221824, 0.4093475618154722),
+        (-0.4509163226628091, -0.6050697111504766), (0.40119643809878636, -0.4940314380826979),
+        (0.280084179191471, -0.2470301912757886), (0.9491568835421641, -0.25509140920368917)])
+    poses = np.array([[0.8415919793811679, 3.011897724993632, -1.7141235634557273],
+                      [2.9116436218779533, 2.715072096649309, -2.11099270707257]])
+    world = CollisionWorld([a, b])
+    world.set_poses(poses)
+    expected = a.to_shapely(poses[0]).distance(b.to_shapely(poses[1]))
+    assert world.distance(0, 1)[0] == pytest.approx(expected, abs=TOL)
+    assert world.min_distance() == pytest.approx(expected, abs=TOL)
+
+
 def test_hull_overlap_but_shapes_apart():
     square = rectangle(0.5, 0.5)
     world = CollisionWorld([U_SHAPE, square])
