@@ -1,39 +1,41 @@
 """Collision and distance queries between posed polygon robots, static walls and a circular user.
 
 The one module that talks to python-fcl. All FCL objects are built once; `set_poses` only
-moves them (the objects a query needs are posed lazily on first use after a move).
+moves them (the objects a query needs are posed lazily, on first use after a move).
 
 Conventions
-- Distances are signed. Separated: the Euclidean distance, with nearest points (world frame)
-  on the two boundaries. Overlapping: <= 0; minus the penetration depth for convex shapes,
-  the most negative over convex piece pairs for non-convex ones (then only the sign matters);
-  the points are then FCL's penetration witness points.
-- A pair collides iff its distance is <= TOUCH_TOL (1e-12): touching counts as colliding.
+- Distances are signed. Separated: the Euclidean distance, nearest points (world frame) on the
+  two boundaries. Overlapping: <= 0, minus the penetration depth for convex shapes, the most
+  negative over convex piece pairs otherwise (then only the sign means much); the points are
+  then FCL's penetration witness points.
+- A pair collides iff its distance is <= TOUCH_TOL (1e-12): touching counts as colliding, and
+  `any_collision()` equals `min_distance() <= TOUCH_TOL`.
 - Contacts are `Contact(a, b, kind)`: robot a with robot b (a < b), wall b or the user (b = 0).
-  The user (a circle) takes part once `set_poses` has given it a position.
+  The user takes part once `set_poses` has given it a position.
 
-How the shapes live in FCL, and the python-fcl 0.7 findings behind it
-- Separation: each polygon is a flat BVHModel (its constrained Delaunay triangles at z = 0),
-  the user's centre a one-point BVH. Mesh distance is exact (closed-form triangle distance)
-  and 0 on any overlap. libccd GJK distance between Convex prisms is not: about 1 pair in
-  1e4 comes out several % too large (FCL #508), far more often if the prism heights differ,
-  and python-fcl's `DistanceRequest(gjk_solver_type=...)` lands in the C++ `rel_err`
-  argument, so the INDEP solver cannot be chosen. GJK to an fcl.Cylinder errs by ~5e-5.
-- Penetration depth: convex pieces (a triangulation greedily merged; an fcl.Convex acts as the
-  hull of its vertices) as Convex prisms of one common half-height, at least every diameter:
-  a lower one lets EPA resolve the overlap along z. The user is then a vertical segment.
-- Broadphase: a DynamicAABBTreeCollisionManager of thin prisms of each robot's convex hull,
-  inflated by _PAD (update() after every move; a stale tree misses collisions), and one of
-  the walls' prisms (baked into world coordinates: tight boxes). A rotated object's box is a
-  cube of half-size `aabb_radius` (half its 3D local diagonal), hence thin proxies. FCL
-  collide only filters: GST_INDEP misses ~0.1 % of real overlaps, libccd some exact touches
-  (the padding catches those); the verdict is the mesh distance. Callbacks get fresh wrapper
-  objects; the owner is found from the geometry of the contact FCL reports.
+The shapes in FCL, and the python-fcl 0.7 findings behind them
+- Separation: each polygon is a flat BVHModel of its constrained Delaunay triangles (z = 0),
+  the user's centre a one-point mesh. Mesh distance is exact (closed-form triangle distance)
+  and 0 on overlap. libccd GJK distance between Convex prisms is not: ~1 pair in 1e4 comes out
+  several % too large (cf. FCL #508; far more often when prism heights differ), and python-
+  fcl's `DistanceRequest(gjk_solver_type=...)` lands in the C++ `rel_err` argument, so the
+  INDEP solver cannot be chosen. GJK distance to an fcl.Cylinder errs by up to ~5e-5.
+- Penetration depth: convex pieces (the triangles greedily merged; an fcl.Convex acts as the
+  hull of its vertices) as Convex prisms of one half-height, at least every diameter (a lower
+  one lets EPA resolve the overlap along z); the user is then a vertical segment.
+- Broadphase: DynamicAABBTreeCollisionManagers of thin prisms of the robots' convex hulls,
+  inflated by _PAD (update() after every move: a stale tree misses collisions), and of the
+  walls' prisms (baked into world coordinates: tight boxes). A rotated object's box is a cube
+  of half-size `aabb_radius`, half its 3D local diagonal, so tall prisms get huge boxes. FCL
+  collide only filters: GST_INDEP misses ~0.1 % of real overlaps and libccd some exact touches
+  (the padding covers those); the mesh distance decides. Callbacks get fresh wrapper objects;
+  the owner is found from the geometry in the contact FCL reports.
 
-Timings (one thread, machine shared with other jobs; regular 3-7-gons of circumradius 0.5 on
-a grid of spacing 1.1, none overlapping, plus a wall and the user):
-  N = 20: set_poses 30-60 us, colliding_pairs 70-120 us, min_distance 150-250 us.
-  N = 50: set_poses 75-120 us, colliding_pairs 150-400 us, min_distance 250-400 us.
+Timings (one thread, best of repeats, the ranges spanning convex-only and half non-convex
+swarms; 3-7-gons of circumradius 0.5 on a grid of spacing 1.1, no overlap, a wall, the user;
+up to ~1.7x slower while the machine was shared with other jobs), each after a set_poses:
+  N = 20: set_poses 35 us, colliding_pairs / any_collision 60-100 us, min_distance 140-180 us.
+  N = 50: set_poses 70 us, colliding_pairs / any_collision 130-300 us, min_distance 190-290 us.
 """
 
 from __future__ import annotations
@@ -73,23 +75,27 @@ def convex_pieces(poly: shapely.Polygon) -> list[np.ndarray]:
     hull = poly.convex_hull
     if hull.area - poly.area <= 1e-12 * hull.area:
         return [_ccw(hull)]
-    pieces, merged = triangles(poly), True
-    while merged:  # merge two pieces sharing an edge while their union stays convex
-        merged = False
-        corners = [set(p.exterior.coords) for p in pieces]
-        for a in range(len(pieces)):
-            for b in range(a + 1, len(pieces)):
-                if len(corners[a] & corners[b]) < 2:
-                    continue
-                union = pieces[a].union(pieces[b])
-                hull = union.convex_hull
-                if union.geom_type == "Polygon" and hull.area - union.area <= 1e-9 * hull.area:
-                    pieces[a], merged = hull, True
-                    del pieces[b]
-                    break
-            if merged:
+    pieces, a = triangles(poly), 0
+    corners = [set(p.exterior.coords) for p in pieces]
+    while a < len(pieces):  # grow piece a by neighbours while it stays convex, then move on
+        for b in range(a + 1, len(pieces)):
+            shared = len(corners[a] & corners[b]) > 1  # a common edge is possible
+            union = _convex_union(pieces[a], pieces[b]) if shared else None
+            if union is not None:
+                pieces[a], corners[a] = union, corners[a] | corners[b]
+                del pieces[b], corners[b]
                 break
+        else:
+            a += 1
     return [_ccw(p) for p in pieces]
+
+
+def _convex_union(p: shapely.Polygon, q: shapely.Polygon) -> shapely.Polygon | None:
+    """The union of two pieces, if it is one convex polygon."""
+    union = p.union(q)
+    hull = union.convex_hull
+    convex = union.geom_type == "Polygon" and hull.area - union.area <= 1e-9 * hull.area
+    return hull if convex else None
 
 
 def _ccw(p: shapely.Polygon) -> np.ndarray:
@@ -142,7 +148,7 @@ class CollisionWorld:
         wall_parts = [convex_pieces(w) for w in self._wall_shapes]
         h = max([1.0, 2.0 * (user_radius or 0.0)] + [_diameter(r.vertices) for r in robots]
                 + [_diameter(v) for parts in wall_parts for v in parts])  # one for all prisms
-        self._owner: dict[int, tuple[Kind, int, fcl.CollisionObject]] = {}
+        self._owner: dict[int, tuple[Kind, int]] = {}
         self._proxy = [self._object(_prism(_ccw(s.convex_hull.buffer(_PAD, join_style="mitre")),
                                            0.05 * _diameter(r.vertices)), "robot", i)
                        for i, (r, s) in enumerate(zip(robots, shapes))]
@@ -181,18 +187,19 @@ class CollisionWorld:
                        np.concatenate([ju, np.tile(np.arange(n_w), self.n), np.zeros(n_u, int)]),
                        np.repeat([0, 1, 2], [len(iu), self.n * n_w, n_u]))
         self._creq = fcl.CollisionRequest()
-        self._sreq, self._ureq = fcl.DistanceRequest(True, True), fcl.DistanceRequest(True)
+        self._mesh_req, self._epa_req = fcl.DistanceRequest(True), fcl.DistanceRequest(True, True)
         self._t = np.zeros(3)
         self.set_poses(np.zeros((self.n, 3)))
 
     def _object(self, geom: fcl.CollisionGeometry, kind: Kind, index: int) -> fcl.CollisionObject:
         """An object whose owner callbacks can recover from its (unique) geometry."""
         obj = fcl.CollisionObject(geom)
-        self._owner[id(geom)] = (kind, index, obj)
+        self._owner[id(geom)] = (kind, index)
         return obj
 
     def set_poses(self, poses: np.ndarray, user_xy: np.ndarray | None = None) -> None:
-        """Move all robots to poses (N, 3) and, if given, the user to user_xy (2,)."""
+        """Move all robots to poses (N, 3) and, if given (and there is a user), the user's
+        centre to user_xy (2,)."""
         poses = np.array(poses, dtype=float)
         if poses.shape != (self.n, 3):
             raise ValueError(f"poses must have shape ({self.n}, 3), got {poses.shape}")
@@ -232,13 +239,13 @@ class CollisionWorld:
         e1, e2 = (self._owner[id(g)] for g in (res.contacts[0].o1, res.contacts[0].o2))
         if e1[0] != "robot":
             e1, e2 = e2, e1
-        (_, a, _), (kind, b, _) = e1, e2
+        (_, a), (kind, b) = e1, e2
         contact = Contact(min(a, b), max(a, b), kind) if kind == "robot" else Contact(a, b, kind)
         if contact in found:
             return False
         reach = TOUCH_TOL + (self.user_radius if kind == "user" else 0.0)
         if fcl.distance(self._parts("robot", a, False)[0], self._parts(kind, b, False)[0],
-                        self._ureq) > reach:
+                        self._mesh_req) > reach:
             return False
         found.add(contact)
         return stop
@@ -263,19 +270,19 @@ class CollisionWorld:
     def _distance(self, a: int, kind: Kind, b: int) -> tuple[float, np.ndarray, np.ndarray]:
         res = fcl.DistanceResult()
         d = fcl.distance(self._parts("robot", a, False)[0], self._parts(kind, b, False)[0],
-                         self._ureq, res)
+                         self._mesh_req, res)
         p, q = res.nearest_points[0][:2], res.nearest_points[1][:2]
         if d <= TOUCH_TOL:  # the meshes overlap: depth from the convex prisms (EPA)
             for pa in self._parts("robot", a, True):
                 for pb in self._parts(kind, b, True):
                     res = fcl.DistanceResult()
-                    e = fcl.distance(pa, pb, self._sreq, res)
+                    e = fcl.distance(pa, pb, self._epa_req, res)
                     if e < d:
                         d, p, q = e, res.nearest_points[0][:2], res.nearest_points[1][:2]
         if kind != "user":
             return d, p, q
         gap = float(np.hypot(*(p - q)))  # q is the user's centre: move it onto the circle
-        return d - self.user_radius, p, q + (p - q) * (self.user_radius / gap) if gap else q
+        return d - self.user_radius, p, (q + (p - q) * (self.user_radius / gap) if gap else q)
 
     def distance(self, i: int, j: int) -> tuple[float, np.ndarray, np.ndarray]:
         """Signed distance between robots i and j, nearest points on i and on j (world)."""

@@ -13,35 +13,32 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from coord.fields import (
-    attraction,
-    dynamic_weight,
-    eigenvalues,
-    gamma_buffer,
-    modulated_attraction,
-    repulsion_range,
-    repulsion_speed,
-    repulsion_strength,
-    rigid_velocity,
-)
+from coord.fields import (attraction, critical_gamma, dynamic_weight, eigenvalues, gamma_buffer,
+                          gamma_plain, modulate, modulated_attraction, obstacle_weights, repulsion_range, repulsion_speed,
+                          repulsion_strength, rigid_velocity, safety_gain)
 from coord.proximity import Proximity
 from coord.world import World
 
 _MIN_DISTANCE = 1e-9  # d = 0 is a collision (paper Sec. III-D); keeps Gamma - 1 positive
 
 # how a control point combines the attraction modulated by each neighbour
-COMBINE = {"linear": 0, "angle": 1}
+COMBINE = {"linear": 0, "angle": 1, "product": 2}  # product: M = prod_k M_k(w_k) of ref. [23]
 # which neighbour's repulsion a control point takes
 REPULSION_FROM = {"largest": 0, "nearest": 1}
-# what part of the neighbour's point velocity enters (2)
-NEIGHBOR_VELOCITY = {"full": 0, "approaching_normal": 1}
+# what part of the neighbour's point velocity enters (2); "none" treats neighbours as static
+NEIGHBOR_VELOCITY = {"full": 0, "approaching_normal": 1, "none": 2}
+# the distance function Gamma_k(d)
+DISTANCE = {"buffer": 0, "plain": 1}
+# the repulsive term added to the attraction (13)
+REPULSION = {"none": 0, "regulated": 1, "safety": 2}
 
 
 class Switches(NamedTuple):
     """Numeric switches of the kernel (see the controllers' config dataclasses)."""
 
     modulation: bool          # modulate the attraction (2)-(8)
-    repulsion: bool           # add the regulated repulsion (10)-(13)
+    repulsion: int            # REPULSION: none, VPFM's regulated (10)-(12), Safe-HDSM's safety
+    distance: int             # DISTANCE: buffered (9) or plain d + 1
     c_n: float
     c_e: float
     beta: float
@@ -51,6 +48,9 @@ class Switches(NamedTuple):
     neighbor_velocity: int    # NEIGHBOR_VELOCITY
     combine: int              # COMBINE
     repulsion_from: int       # REPULSION_FROM
+    saturate_attraction: bool = False  # clip f(x) (1) to the robot's v_max before modulation
+    gamma_crit_lo: float = 1.1  # Safe-HDSM critical Gamma near the goal
+    gamma_crit_hi: float = 1.3  # ... and far from it
 
 
 def point_velocities(world: World, prox: Proximity, attractors: np.ndarray,
@@ -59,20 +59,24 @@ def point_velocities(world: World, prox: Proximity, attractors: np.ndarray,
     that sense nobody keep their attraction (1) and weight 1 (W = I)."""
     d_hat = np.hypot(world.poses[:, 0] - world.targets[:, 0],
                      world.poses[:, 1] - world.targets[:, 1])  # shared by local communication
-    return _kernel(prox.points, attractors, prox.point, prox.robot, prox.neighbor,
+    f_max = world.v_max[world.control_owner] if sw.saturate_attraction else np.full(
+        len(prox.points), np.inf)
+    return _kernel(prox.points, attractors, f_max, prox.point, prox.robot, prox.neighbor,
                    prox.distance, prox.normal, world.poses, world.velocities, world.buffer,
                    world.sensing_radius, d_hat, *sw)
 
 
 @numba.njit(cache=True, nogil=True)
-def _kernel(points, attractors, point, robot, nbr, dist, normal, poses, vel, buffer, r_sen,
-            d_hat, modulation, repulsion, c_n, c_e, beta, no_tail_effect, cutoff, radial_basis,
-            neighbor_velocity, combine, repulsion_from):  # pragma: no cover
+def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, vel, buffer, r_sen,
+            d_hat, modulation, repulsion, distance, c_n, c_e, beta, no_tail_effect, cutoff,
+            radial_basis, neighbor_velocity, combine, repulsion_from, saturate_attraction,
+            gamma_crit_lo, gamma_crit_hi):  # pragma: no cover
     n_pts = points.shape[0]
     f = np.empty((n_pts, 2))
     for p in range(n_pts):
-        f[p, 0], f[p, 1] = attraction(points[p, 0], points[p, 1],
-                                      attractors[p, 0], attractors[p, 1])  # (1)
+        fx, fy = attraction(points[p, 0], points[p, 1], attractors[p, 0], attractors[p, 1])  # (1)
+        scale = min(1.0, f_max[p] / max(np.hypot(fx, fy), 1e-300))
+        f[p, 0], f[p, 1] = scale * fx, scale * fy
     w_sum = np.zeros(n_pts)
     acc = np.zeros((n_pts, 3))  # linear: sum w v; angle: sum w angle, sum w |v|
     weight = np.zeros(n_pts)
@@ -83,7 +87,7 @@ def _kernel(points, attractors, point, robot, nbr, dist, normal, poses, vel, buf
         x, y = points[p, 0], points[p, 1]
         nx, ny = normal[r, 0], normal[r, 1]
         d = max(dist[r], _MIN_DISTANCE)
-        g = gamma_buffer(d, buffer[k], beta)  # (9)
+        g = gamma_buffer(d, buffer[k], beta) if distance == 0 else gamma_plain(d)  # (9)
         w = dynamic_weight(g, r_sen[i])  # (8)
         weight[p] = max(weight[p], w)  # (14)
         fx, fy = f[p, 0], f[p, 1]
@@ -93,6 +97,8 @@ def _kernel(points, attractors, point, robot, nbr, dist, normal, poses, vel, buf
             if neighbor_velocity == 1:
                 s = max(ux * nx + uy * ny, 0.0)
                 ux, uy = s * nx, s * ny
+            elif neighbor_velocity == 2:
+                ux, uy = 0.0, 0.0
             lam_n, lam_e = eigenvalues(g, c_n, c_e)  # (6)
             if no_tail_effect and (fx - ux) * nx + (fy - uy) * ny > 0.0:
                 lam_n = 1.0
@@ -102,13 +108,15 @@ def _kernel(points, attractors, point, robot, nbr, dist, normal, poses, vel, buf
                 ex, ey = -oy / norm, ox / norm
             vx, vy = modulated_attraction(fx, fy, ux, uy, nx, ny, ex, ey, lam_n, lam_e)  # (2)
             w_sum[p] += w
-            if combine == 0:  # (7)
+            if combine == 2:
+                pass  # combined after this loop, per point
+            elif combine == 0:  # (7)
                 acc[p, 0] += w * vx
                 acc[p, 1] += w * vy
             else:
                 acc[p, 0] += w * np.arctan2(fx * vy - fy * vx, fx * vx + fy * vy)
                 acc[p, 1] += w * np.hypot(vx, vy)
-        if repulsion:
+        if repulsion == 1:
             reach = repulsion_range(d_hat[k], buffer[k], r_sen[k], beta)  # (11)
             delta = repulsion_strength(d_hat[k], buffer[k], r_sen[k])  # (12)
             s = repulsion_speed(g, delta, r_sen[k], reach)  # (10)
@@ -117,17 +125,82 @@ def _kernel(points, attractors, point, robot, nbr, dist, normal, poses, vel, buf
                 rep_key[p] = key
                 rep[p, 0], rep[p, 1] = s * nx, s * ny
     xdot = np.empty((n_pts, 2))
+    if combine == 2:
+        _product_modulation(f, points, point, nbr, dist, normal, poses, vel, buffer, distance,
+                            beta, c_n, c_e, neighbor_velocity, cutoff, modulation, acc)
     for p in range(n_pts):
         vx, vy = f[p, 0], f[p, 1]
         if w_sum[p] > 0.0:
-            if combine == 0:
+            if combine == 2:
+                vx, vy = acc[p, 0], acc[p, 1]
+            elif combine == 0:
                 vx, vy = acc[p, 0] / w_sum[p], acc[p, 1] / w_sum[p]
             else:
                 a, mag = acc[p, 0] / w_sum[p], acc[p, 1] / w_sum[p]
                 fn = max(np.hypot(vx, vy), 1e-12)
                 c, s = np.cos(a), np.sin(a)
                 vx, vy = mag * (c * f[p, 0] - s * f[p, 1]) / fn, mag * (s * f[p, 0] + c * f[p, 1]) / fn
-        xdot[p, 0], xdot[p, 1] = vx + rep[p, 0], vy + rep[p, 1]  # (13)
+        xdot[p, 0], xdot[p, 1] = vx, vy
         if weight[p] == 0.0:
             weight[p] = 1.0
+    if repulsion == 2:  # Safe-HDSM: a reflex against approaching, from the receiver's view
+        for r in range(len(point)):
+            p, i = point[r], robot[r]
+            nx, ny = normal[r, 0], normal[r, 1]
+            approach = -(xdot[p, 0] * nx + xdot[p, 1] * ny)
+            if approach <= 0.0:
+                continue
+            d = max(dist[r], _MIN_DISTANCE)
+            g = gamma_buffer(d, buffer[nbr[r]], beta) if distance == 0 else gamma_plain(d)
+            g_crit = critical_gamma(d_hat[i], buffer[i], r_sen[i], gamma_crit_lo, gamma_crit_hi)
+            s = safety_gain(g, g_crit)
+            if s > rep_key[p]:
+                rep_key[p] = s
+                rep[p, 0], rep[p, 1] = s * nx, s * ny
+    for p in range(n_pts):
+        xdot[p, 0] += rep[p, 0]  # (13)
+        xdot[p, 1] += rep[p, 1]
     return xdot, weight
+
+
+@numba.njit(cache=True, nogil=True)
+def _product_modulation(f, points, point, nbr, dist, normal, poses, vel, buffer, distance, beta,
+                        c_n, c_e, neighbor_velocity, cutoff, modulation, out):  # pragma: no cover
+    """Ref. [23]'s combination: v = prod_k M_k (f - u) + u, each M_k with eigenvalues
+    1 -+ w_k c / Gamma_k (6) and the weights of `obstacle_weights`; u is the weighted mean of
+    the neighbours' point velocities (zero for static neighbours). Writes v into out[:, :2]."""
+    n_pts = f.shape[0]
+    count = np.zeros(n_pts + 1, np.int64)
+    for r in range(len(point)):
+        count[point[r] + 1] += 1
+    start = np.cumsum(count)
+    order = np.empty(len(point), np.int64)
+    fill = start[:-1].copy()
+    for r in range(len(point)):
+        order[fill[point[r]]] = r
+        fill[point[r]] += 1
+    for p in range(n_pts):
+        rows = order[start[p]:start[p + 1]]
+        g = np.empty(len(rows))
+        for j in range(len(rows)):
+            d = max(dist[rows[j]], _MIN_DISTANCE)
+            g[j] = gamma_buffer(d, buffer[nbr[rows[j]]], beta) if distance == 0 else gamma_plain(d)
+        keep = g < cutoff
+        if not modulation or not keep.any():
+            out[p, 0], out[p, 1] = f[p, 0], f[p, 1]
+            continue
+        rows, g = rows[keep], g[keep]
+        w = obstacle_weights(g)
+        ux, uy = 0.0, 0.0
+        if neighbor_velocity != 2:
+            for j in range(len(rows)):
+                k = nbr[rows[j]]
+                vx, vy = rigid_velocity(vel[k, 0], vel[k, 1], vel[k, 2],
+                                        points[p, 0] - poses[k, 0], points[p, 1] - poses[k, 1])
+                ux, uy = ux + w[j] * vx / w.sum(), uy + w[j] * vy / w.sum()
+        vx, vy = f[p, 0] - ux, f[p, 1] - uy
+        for j in range(len(rows) - 1, -1, -1):
+            nx, ny = normal[rows[j], 0], normal[rows[j], 1]
+            lam_n, lam_e = eigenvalues(g[j], c_n * w[j], c_e * w[j])  # (6)
+            vx, vy = modulate(vx, vy, nx, ny, -ny, nx, lam_n, lam_e)  # (4)(5)
+        out[p, 0], out[p, 1] = vx + ux, vy + uy  # (2)

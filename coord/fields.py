@@ -114,3 +114,38 @@ def rigid_body_wls(points: np.ndarray, owner: np.ndarray, ref: np.ndarray, veloc
         h[i, 2, 0], h[i, 2, 1] = h[i, 0, 2], h[i, 1, 2]
         xi[i] = np.linalg.solve(h[i], g[i])
     return xi
+
+
+@jit
+def gamma_plain(d: float) -> float:
+    """Gamma_k(d) = d + 1: the distance function without buffer (DSM, refs. [23]-[25])."""
+    return d + 1.0
+
+
+@jit
+def critical_gamma(d_hat_ref: float, b: float, r_sen: float, lo: float, hi: float) -> float:
+    """Safe-HDSM's critical Gamma of the receiving robot (ref. [25]): `lo` within its buffer of
+    its goal, `hi` beyond its sensing radius, linear in between (our reading)."""
+    s = min(max((d_hat_ref - b) / max(r_sen - b, 1e-12), 0.0), 1.0)
+    return lo + (hi - lo) * s
+
+
+@jit
+def safety_gain(gamma: float, gamma_crit: float) -> float:
+    """Safe-HDSM's repulsion gain 1 / ((Gamma_crit - 1)(Gamma - 1)) inside the critical range
+    (ref. [25]), zero outside."""
+    return 1.0 / ((gamma_crit - 1.0) * (gamma - 1.0)) if gamma < gamma_crit else 0.0
+
+
+@numba.njit(cache=True, nogil=True)
+def obstacle_weights(gammas: np.ndarray) -> np.ndarray:
+    """DSM's multi-obstacle weights w_k = prod_{i != k} (Gamma_i - 1) / ((Gamma_k - 1) +
+    (Gamma_i - 1)) (ref. [23]): the nearest obstacle's weight tends to 1 on its surface, the
+    others' to 0."""
+    k_n = len(gammas)
+    w = np.ones(k_n)
+    for k in range(k_n):
+        for i in range(k_n):
+            if i != k:
+                w[k] *= (gammas[i] - 1.0) / ((gammas[k] - 1.0) + (gammas[i] - 1.0))
+    return w

@@ -7,6 +7,7 @@ dataclass (all required, no silent defaults). `build(scenario, rng)` makes the i
 from __future__ import annotations
 
 from collections.abc import Iterator
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -119,8 +120,57 @@ class DenseHexagons(Common):
         return side, side
 
 
-Scenario = Antipodal | DenseHexagons
-FAMILIES: dict[str, type] = {"antipodal": Antipodal, "dense_hexagons": DenseHexagons}
+@dataclass(frozen=True)
+class AutoAssembly(Common):
+    """Auto-assembly of irregular, mostly non-convex parts (paper Sec. IV-B3, Table III).
+
+    `part` holds the [[part]] tables: `target` [x, y] of the part's reference point and
+    `vertices` [[x, y], ...] relative to it. Starts: the first parts-many cells, row by row from
+    the top, of a `grid` x `grid` grid over [-extent, extent]^2, assigned by a seeded uniform
+    permutation.
+    """
+
+    family: Literal["auto_assembly"]
+    part: tuple[dict[str, Any], ...]
+    grid: int
+    extent: float              # [m]
+    start_orientation: float   # [rad]
+    target_orientation: float  # [rad]
+    v_max: float               # [m/s]
+
+    def check(self) -> Iterator[tuple[str, str]]:
+        yield from super().check()
+        yield from _positive(self, "extent", "v_max")
+        for i, part in enumerate(self.part):
+            if set(part) != {"target", "vertices"}:
+                yield f"part[{i}]", f"needs exactly the keys target and vertices, got {sorted(part)}"
+                return
+            t = part["target"]
+            if not (isinstance(t, list) and len(t) == 2 and all(
+                    isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                    for v in t)):
+                yield f"part[{i}].target", f"expected [x, y], got {t!r}"
+                return
+        if not self.part:
+            yield "part", "needs at least one [[part]]"
+        elif self.grid < 1 or self.grid**2 < len(self.part):
+            yield "grid", f"{self.grid} x {self.grid} cells cannot hold {len(self.part)} parts"
+        else:
+            polygons, cells, targets = _assembly_layout(self)
+            starts = np.column_stack([cells, np.full(len(cells), self.start_orientation)])
+            for name, poses in (("start cells", starts), ("targets", targets)):
+                if _overlapping(polygons, poses):
+                    yield "part", f"parts overlap at their {name}"
+
+    @property
+    def polygons(self) -> list[Polygon]:
+        return [Polygon.from_vertices(p["vertices"], field=f"part[{i}].vertices")
+                for i, p in enumerate(self.part)]
+
+
+Scenario = Antipodal | DenseHexagons | AutoAssembly
+FAMILIES: dict[str, type] = {"antipodal": Antipodal, "dense_hexagons": DenseHexagons,
+                             "auto_assembly": AutoAssembly}
 
 
 def _positive(obj: Any, *names: str) -> Iterator[tuple[str, str]]:
@@ -161,6 +211,8 @@ def build(scenario: Scenario, rng: np.random.Generator) -> World:
     """The initial world of one episode, every random draw from `rng`."""
     if isinstance(scenario, Antipodal):
         return _antipodal(scenario, rng)
+    if isinstance(scenario, AutoAssembly):
+        return _auto_assembly(scenario, rng)
     return _dense_hexagons(scenario, rng)
 
 
@@ -208,9 +260,7 @@ def hex_lattice(n: int, spacing: float) -> np.ndarray:
 def _hex_layout(s: DenseHexagons) -> tuple[list[Polygon], np.ndarray, np.ndarray]:
     """Hexagons, start cell centres (row by row from the top) and target poses."""
     polygons = [regular_polygon(6, s.radius) for _ in range(s.n_robots)]
-    half = s.grid * s.cell / 2
-    centres = -half + s.cell * (np.arange(s.grid) + 0.5)
-    cells = np.array([(x, -y) for y in centres for x in centres])[: s.n_robots]
+    cells = _grid_cells(s.grid, s.cell, s.n_robots)
     targets = hex_lattice(s.n_robots, s.spacing)
     return polygons, cells, np.column_stack([targets, np.full(s.n_robots, s.target_orientation)])
 
@@ -219,4 +269,25 @@ def _dense_hexagons(s: DenseHexagons, rng: np.random.Generator) -> World:
     polygons, cells, target = _hex_layout(s)
     start_xy = cells[rng.permutation(s.n_robots)]
     start = np.column_stack([start_xy, np.full(s.n_robots, s.start_orientation)])
+    return _world(s, polygons, start, target, s.v_max)
+
+
+def _grid_cells(grid: int, cell: float, n: int) -> np.ndarray:
+    """The first n centres, row by row from the top, of a grid x grid grid of cell size `cell`
+    centred on the origin."""
+    centres = -grid * cell / 2 + cell * (np.arange(grid) + 0.5)
+    return np.array([(x, -y) for y in centres for x in centres])[:n]
+
+
+def _assembly_layout(s: AutoAssembly) -> tuple[list[Polygon], np.ndarray, np.ndarray]:
+    polygons = s.polygons
+    cells = _grid_cells(s.grid, 2 * s.extent / s.grid, len(polygons))
+    targets = np.array([[*p["target"], s.target_orientation] for p in s.part], dtype=float)
+    return polygons, cells, targets
+
+
+def _auto_assembly(s: AutoAssembly, rng: np.random.Generator) -> World:
+    polygons, cells, target = _assembly_layout(s)
+    start_xy = cells[rng.permutation(len(polygons))]
+    start = np.column_stack([start_xy, np.full(len(polygons), s.start_orientation)])
     return _world(s, polygons, start, target, s.v_max)

@@ -16,7 +16,7 @@ import numpy as np
 
 from coord import metrics
 from coord import scenario as scenarios
-from coord.collision import CollisionWorld
+from coord.collision import TOUCH_TOL, CollisionWorld
 from coord.controllers import Controller, make_controller
 from coord.world import World
 
@@ -69,10 +69,11 @@ def simulate(world: World, controller: Controller, dt: float, steps: int, *,
         if traj is not None:
             traj.append(world.poses.copy())
         collisions.set_poses(world.poses)
-        if collisions.any_collision():
+        clearance = collisions.min_distance()  # <= TOUCH_TOL exactly when any_collision()
+        if clearance <= TOUCH_TOL:
             outcome, min_clear = "collision", 0.0
             break
-        min_clear = min(min_clear, collisions.min_distance())
+        min_clear = min(min_clear, clearance)
         now = world.converged()
         arrival[(arrival < 0) & now] = step
         if now.all():

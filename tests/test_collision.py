@@ -86,6 +86,7 @@ def check_random_pairs(make, seed: int, worlds: int, robots: int, side: float) -
             assert found == truth
             assert world.any_collision() == bool(truth)
             assert world.min_distance() == pytest.approx(best, abs=1e-12)
+            assert world.any_collision() == (world.min_distance() <= TOUCH_TOL)
             hits += len(truth)
             misses += robots * (robots - 1) // 2 - len(truth)
     return hits, misses
@@ -215,6 +216,7 @@ def test_large_shapes_and_long_wall():
 
 
 def test_stale_poses_regression():
+    """Collisions after a move are found (a tree lagging one move behind misses them)."""
     world = CollisionWorld([regular_polygon(5, 0.5), star(np.random.default_rng(5), 0.5)])
     world.set_poses(np.array([[0.0, 0.0, 0.0], [5.0, 0.0, 1.0]]))
     assert world.colliding_pairs() == [] and world.min_distance() > 3.0

@@ -14,10 +14,10 @@ from typing import Literal
 
 import numpy as np
 
-from coord.controllers.base import Command, register
-from coord.ds_kernel import COMBINE, NEIGHBOR_VELOCITY, REPULSION_FROM, Switches, point_velocities
-from coord.fields import rigid_body_wls
-from coord.proximity import sense
+from coord.controllers.base import register
+from coord.controllers.ds import DSController
+from coord.ds_kernel import (COMBINE, DISTANCE, NEIGHBOR_VELOCITY, REPULSION, REPULSION_FROM,
+                             Switches)
 from coord.world import World, limit_speed
 
 
@@ -51,7 +51,8 @@ class VPFMConfig:
     def switches(self) -> Switches:
         """The kernel switches for these settings: modulation and repulsion both on."""
         return Switches(
-            modulation=True, repulsion=self.repulsion, c_n=self.c_n, c_e=self.c_e,
+            modulation=True, repulsion=REPULSION["regulated" if self.repulsion else "none"],
+            distance=DISTANCE["buffer"], c_n=self.c_n, c_e=self.c_e,
             beta=self.beta, no_tail_effect=self.no_tail_effect,
             modulation_cutoff=np.inf if self.modulation_cutoff is None else self.modulation_cutoff,
             radial_basis=self.radial_basis,
@@ -60,25 +61,11 @@ class VPFMConfig:
 
 
 @register("vpfm", VPFMConfig)
-class VPFM:
+class VPFM(DSController):
     """The paper's controller, batched over all robots (each uses only what it senses)."""
 
-    def __init__(self, cfg: VPFMConfig):
-        self.cfg = cfg
-        self.switches = cfg.switches()
-
-    def reset(self, world: World, rng: np.random.Generator) -> None:
-        self.attractors = world.control_targets()
+    def start(self, world: World) -> None:
         self.previous = np.zeros((world.n, 3))
-        self.command(world, 0.0)  # warm-up: loads the compiled kernels outside the timed loop
-        self.previous = np.zeros((world.n, 3))
-
-    def command(self, world: World, t: float) -> Command:
-        prox = sense(world)
-        xdot, weight = point_velocities(world, prox, self.attractors, self.switches)  # (1)-(14)
-        xi = rigid_body_wls(prox.points, world.control_owner, world.poses[:, :2],
-                            xdot, weight, world.n)  # (15)-(18)
-        return Command(self.finish(world, limit_speed(xi, world.v_max, world.omega_max)))
 
     def finish(self, world: World, xi: np.ndarray) -> np.ndarray:
         """The public code's output stage, when asked for; identity by default."""

@@ -1,0 +1,51 @@
+"""DSM: dynamical-system modulation (Khansari-Zadeh & Billard, the paper's ref. [23]) on the
+boundary control points of each robot, as in refs. [24][25] (paper Sec. II-6).
+
+The attraction (1) is modulated around every sensed neighbour (2)-(6), the neighbours combined
+as in [23] (a product of modulations whose eigenvalues are weighted so that the nearest
+neighbour dominates near its surface), and fused by the weighted least squares (14)-(18); no
+repulsion. Neighbours are static obstacles in the modulation by default (M_k f), so a
+robot at its target (f = 0) is static and non-reactive, as the paper describes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from coord.controllers.base import register
+from coord.controllers.ds import DSController
+from coord.ds_kernel import COMBINE, DISTANCE, NEIGHBOR_VELOCITY, REPULSION, REPULSION_FROM, Switches
+
+
+@dataclass(frozen=True)
+class DSMConfig:
+    c_n: float = 1.0  # lambda_n = 1 - c_n / Gamma, ref. [23]
+    c_e: float = 1.0  # lambda_e = 1 + c_e / Gamma, ref. [23]
+    # [24][25]'s distance function is not given in the paper; like the public code we use the
+    # buffered Gamma (9) for every method; "plain": Gamma = d + 1, the textbook form of [23]
+    distance: Literal["buffer", "plain"] = "buffer"
+    beta: float = 0.01  # used only with distance = "buffer"
+    neighbor_velocity: Literal["none", "full", "approaching_normal"] = "none"  # moving: (2)
+    saturate_attraction: bool = False  # clip f (1) to v_max before modulation
+    combine: Literal["product", "linear"] = "product"  # [23]'s product of weighted modulations;
+    # "linear": VPFM's weighted average (7)(8)
+
+    def check(self):
+        if not (self.c_n > 0 and self.c_e > 0):
+            yield "c_n", "c_n and c_e must be positive"
+        if not self.beta > 0:
+            yield "beta", f"must be positive, got {self.beta}"
+
+    def switches(self, repulsion: str = "none") -> Switches:
+        return Switches(modulation=True, repulsion=REPULSION[repulsion],
+                        distance=DISTANCE[self.distance], c_n=self.c_n, c_e=self.c_e,
+                        beta=self.beta, no_tail_effect=False, modulation_cutoff=float("inf"),
+                        radial_basis=False, neighbor_velocity=NEIGHBOR_VELOCITY[self.neighbor_velocity],
+                        combine=COMBINE[self.combine], repulsion_from=REPULSION_FROM["largest"],
+                        saturate_attraction=self.saturate_attraction)
+
+
+@register("dsm", DSMConfig)
+class DSM(DSController):
+    """Modulated attraction on control points, fused rigidly; static once converged."""

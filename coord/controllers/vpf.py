@@ -1,0 +1,37 @@
+"""VPF: velocity potential field (paper Sec. II-5, ref. [19]) with VPFM's regulation.
+
+The attraction (1) plus the largest repulsion along the normal (10), regulated by the
+sender's distance to its goal (11)(12), fused by the weighted least squares (14)-(18); no
+modulation. It is VPFM with the modulation switched off.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from coord.controllers.base import register
+from coord.controllers.ds import DSController
+from coord.ds_kernel import COMBINE, DISTANCE, NEIGHBOR_VELOCITY, REPULSION, REPULSION_FROM, Switches
+
+
+@dataclass(frozen=True)
+class VPFConfig:
+    beta: float = 0.01  # eq. (9)(11), as VPFM
+    repulsion_from: Literal["largest", "nearest"] = "largest"  # as VPFM (13)
+
+    def check(self):
+        if not self.beta > 0:
+            yield "beta", f"must be positive, got {self.beta}"
+
+    def switches(self) -> Switches:
+        return Switches(modulation=False, repulsion=REPULSION["regulated"],
+                        distance=DISTANCE["buffer"], c_n=1.0, c_e=1.0, beta=self.beta,
+                        no_tail_effect=False, modulation_cutoff=float("inf"), radial_basis=False,
+                        neighbor_velocity=NEIGHBOR_VELOCITY["full"], combine=COMBINE["linear"],
+                        repulsion_from=REPULSION_FROM[self.repulsion_from])
+
+
+@register("vpf", VPFConfig)
+class VPF(DSController):
+    """Attraction plus regulated normal repulsion, per control point, fused rigidly."""
