@@ -1,4 +1,4 @@
-"""The `coord` command: run | sweep | table | bench.
+"""The `coord` command: run | sweep | table | bench | profile.
 
 A user's mistake exits with status 2 and one line on stderr, never a traceback.
 """
@@ -61,6 +61,11 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--json", action="store_true", help="one JSON object per case and line")
     b.add_argument("--method", action="append", help="controllers to time (default vpfm)")
     b.add_argument("--steps", type=int, default=300)
+
+    f = sub.add_parser("profile", help="every QP back-end on the same recorded VPFM-QP problems")
+    f.add_argument("--json", action="store_true", help="one JSON object per back-end and line")
+    f.add_argument("--backend", action="append", help="back-ends to run (default: all)")
+    f.add_argument("--steps", type=int, default=40, help="episode steps recorded (19 QPs each)")
     return p
 
 
@@ -181,9 +186,28 @@ def _cmd_bench(a: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_profile(a: argparse.Namespace) -> int:
+    import solvers
+    from coord import solver_profile
+
+    for name in a.backend or []:
+        if name not in solvers.available():
+            raise CoordError(f"unknown back-end {name!r} (available: "
+                             f"{', '.join(solvers.available())})", field="--backend")
+    if a.steps < 1:
+        raise CoordError(f"--steps must be at least 1, got {a.steps}")
+    rows = solver_profile.profile(a.backend, steps=a.steps)
+    if a.json:
+        for row in rows:
+            print(json.dumps(row))
+    else:
+        print(solver_profile.format_rows(rows))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     commands: dict[str, Any] = {"run": _cmd_run, "sweep": _cmd_sweep, "table": _cmd_table,
-                                "bench": _cmd_bench}
+                                "bench": _cmd_bench, "profile": _cmd_profile}
     try:
         args = _parser().parse_args(argv)
         return commands[args.command](args)

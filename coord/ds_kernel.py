@@ -13,9 +13,22 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from coord.fields import (attraction, critical_gamma, dynamic_weight, eigenvalues, gamma_buffer,
-                          gamma_plain, modulate, modulated_attraction, obstacle_weights, repulsion_range, repulsion_speed,
-                          repulsion_strength, rigid_velocity, safety_gain)
+from coord.fields import (
+    attraction,
+    critical_gamma,
+    dynamic_weight,
+    eigenvalues,
+    gamma_buffer,
+    gamma_plain,
+    modulate,
+    modulated_attraction,
+    obstacle_weights,
+    repulsion_range,
+    repulsion_speed,
+    repulsion_strength,
+    rigid_velocity,
+    safety_gain,
+)
 from coord.proximity import Proximity
 from coord.world import World
 

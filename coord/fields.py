@@ -85,12 +85,12 @@ def repulsion_speed(gamma: float, delta: float, r_sen_k: float, gamma_range: flo
 
 
 @numba.njit(cache=True, nogil=True)
-def rigid_body_wls(points: np.ndarray, owner: np.ndarray, ref: np.ndarray, velocity: np.ndarray,
-                   weight: np.ndarray, n: int) -> np.ndarray:
-    """xi_i = (vx, vy, omega) of every robot from (W A) xi = W b in the least-squares sense
-    (14)-(18): A_j = [[1, 0, -ry], [0, 1, rx]] (16), r = x_j - x_ref, b_j the desired velocity
-    of control point j, W = diag(w_j, w_j). Weights are normalized per robot by their maximum
-    (the solution is unchanged) before the normal equations A^T W^2 A xi = A^T W^2 b."""
+def wls_system(points: np.ndarray, owner: np.ndarray, ref: np.ndarray, velocity: np.ndarray,
+               weight: np.ndarray, n: int):
+    """Normal equations H xi = g of the weighted least squares (W A) xi = W b (14)-(18) of
+    every robot: A_j = [[1, 0, -ry], [0, 1, rx]] (16), r = x_j - x_ref, b_j the desired
+    velocity of control point j, W = diag(w_j, w_j) (18); H = A^T W^2 A, g = A^T W^2 b.
+    Weights are normalized per robot by their maximum (the solution is unchanged)."""
     wmax = np.zeros(n)
     for j in range(len(owner)):
         wmax[owner[j]] = max(wmax[owner[j]], weight[j])
@@ -108,10 +108,19 @@ def rigid_body_wls(points: np.ndarray, owner: np.ndarray, ref: np.ndarray, veloc
         g[i, 0] += w2 * bx
         g[i, 1] += w2 * by
         g[i, 2] += w2 * (rx * by - ry * bx)
-    xi = np.empty((n, 3))
     for i in range(n):
         h[i, 1, 1] = h[i, 0, 0]
         h[i, 2, 0], h[i, 2, 1] = h[i, 0, 2], h[i, 1, 2]
+    return h, g
+
+
+@numba.njit(cache=True, nogil=True)
+def rigid_body_wls(points: np.ndarray, owner: np.ndarray, ref: np.ndarray, velocity: np.ndarray,
+                   weight: np.ndarray, n: int) -> np.ndarray:
+    """xi_i = (vx, vy, omega) of every robot: the least-squares solution of (17)."""
+    h, g = wls_system(points, owner, ref, velocity, weight, n)
+    xi = np.empty((n, 3))
+    for i in range(n):
         xi[i] = np.linalg.solve(h[i], g[i])
     return xi
 

@@ -154,3 +154,29 @@ def aggregate(records: list[dict[str, Any]]) -> dict[str, Any]:
     agg["min_clearance"] = min(clear) if clear else None
     agg["makespan"] = mean_std(_defined(records, "makespan_s"))
     return agg
+
+
+def solver_summary(calls: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """Per-episode aggregate of a controller's solver calls (dicts with status, build_s,
+    solve_s, iterations, slack): counts per status, build total, solve median / p95 / max,
+    iterations median, largest slack; None when the controller made no solver call."""
+    if not calls:
+        return None
+    statuses: dict[str, int] = {}
+    for c in calls:
+        statuses[c["status"]] = statuses.get(c["status"], 0) + 1
+    solve = np.array([c["solve_s"] for c in calls], dtype=float)
+    iters = [c["iterations"] for c in calls if c.get("iterations") is not None]
+    slack = [c.get("slack", 0.0) or 0.0 for c in calls]
+    ok = ("SOLVED", "SOLVED_INACCURATE")
+    return {
+        "calls": len(calls),
+        "failures": sum(n for s, n in statuses.items() if s not in ok),
+        "statuses": statuses,
+        "build_s": float(sum(c["build_s"] for c in calls)),
+        "solve_median_s": float(np.median(solve)),
+        "solve_p95_s": float(np.percentile(solve, 95)),
+        "solve_max_s": float(solve.max()),
+        "iterations_median": float(np.median(iters)) if iters else None,
+        "slack_max": float(max(slack)),
+    }

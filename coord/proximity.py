@@ -70,3 +70,15 @@ def _rows(pts, cstart, pi, pk, ea, eb, r_sen):  # pragma: no cover
         else:
             sensed[i] = True
     return (point[:r], robot[:r], nbr[:r], dist[:r], closest[:r], normal[:r], sensed)
+
+
+def point_pairs(prox: Proximity) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                          np.ndarray]:
+    """Every row read from both sides: (i, k, d, p_i on R_i, p_k on R_k) for i's control points
+    against k, then for k's control points against i (roles swapped). The vertices being
+    control points, the smallest d of a pair is the exact polygon distance when they do not
+    overlap, and its points are the nearest points."""
+    own = prox.points[prox.point]
+    return (np.r_[prox.robot, prox.neighbor], np.r_[prox.neighbor, prox.robot],
+            np.r_[prox.distance, prox.distance], np.vstack([own, prox.closest]),
+            np.vstack([prox.closest, own]))

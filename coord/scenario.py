@@ -6,8 +6,8 @@ dataclass (all required, no silent defaults). `build(scenario, rng)` makes the i
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -225,7 +225,7 @@ def _world(scenario: Scenario, polygons: list[Polygon], poses, targets, v_max) -
                  omega_max=v_max / radius,  # rim-speed limit: rotation alone moves no vertex faster than v_max
                  sensing_radius=np.full(n, scenario.sensing_radius),
                  buffer=np.full(n, scenario.buffer), edge_points=scenario.edge_points,
-                 tol_pos=scenario.tol_pos, tol_ang=scenario.tol_ang)
+                 tol_pos=scenario.tol_pos, tol_ang=scenario.tol_ang, dt=scenario.dt)
 
 
 def _antipodal_layout(s: Antipodal) -> tuple[list[Polygon], np.ndarray, np.ndarray]:

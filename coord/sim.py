@@ -58,12 +58,15 @@ def simulate(world: World, controller: Controller, dt: float, steps: int, *,
     traj = [start.copy()] if keep_trajectory else None
     min_clear = collisions.min_distance()
     fallbacks = 0
+    calls: list[dict[str, Any]] = list(getattr(controller, "warmup_calls", []))
+    world.dt = dt
     outcome, done = "deadlock", 0
     for step in range(steps):
         t0 = time.perf_counter()
         cmd = controller.command(world, step * dt)
         ctrl_s.append(time.perf_counter() - t0)
         fallbacks += cmd.info.fallbacks
+        calls.extend(cmd.info.solver_calls)
         path += world.step(cmd.velocities, dt)
         done = step + 1
         if traj is not None:
@@ -84,7 +87,9 @@ def simulate(world: World, controller: Controller, dt: float, steps: int, *,
         path_length=path, straight_distance=np.hypot(*(start[:, :2] - world.targets[:, :2]).T),
         first_arrival_step=arrival, controller_seconds=np.asarray(ctrl_s),
         min_clearance=min_clear)
-    if fallbacks:
+    if calls:
+        record["solver"] = metrics.solver_summary(calls)
+    if calls or fallbacks:
         record["fallbacks"] = fallbacks
     return Episode(record=record, world=world, start=start,
                    trajectory=None if traj is None else np.stack(traj))

@@ -38,6 +38,7 @@ class World:
     edge_points: str | float = "none"
     velocities: np.ndarray = field(default=None)  # (N, 3)
     walls: list[tuple[Polygon, np.ndarray]] = field(default_factory=list)
+    dt: float | None = None      # control period [s], set by the simulation
 
     def __post_init__(self) -> None:
         n = len(self.polygons)

@@ -39,7 +39,7 @@ def _robot0_points(method: str, world: World, **opts):
 
 def test_dsm_velocity_is_tangent_on_the_surface():
     world = _pair(1e-4, 3.0, goal_y=1.0)  # touching distance: Gamma ~ 1, lambda_n ~ 0
-    xdot, f, n, d = _robot0_points("dsm", world)
+    xdot, _, n, d = _robot0_points("dsm", world)
     near = np.argmin(d)
     assert abs(xdot[near] @ n[near]) < 1e-3 * np.linalg.norm(xdot[near])
     assert np.linalg.norm(xdot[near]) > 0.1  # it still flows (around the neighbour)

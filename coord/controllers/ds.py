@@ -26,7 +26,8 @@ class DSController:
     def reset(self, world: World, rng: np.random.Generator) -> None:
         self.attractors = world.control_targets()
         self.start(world)
-        self.command(world, 0.0)  # warm-up: loads the compiled kernels outside the timed loop
+        warm = self.command(world, 0.0)  # warm-up: loads kernels, builds solvers, untimed
+        self.warmup_calls = [{**c, "warmup": True} for c in warm.info.solver_calls]
         self.start(world)
 
     def start(self, world: World) -> None:

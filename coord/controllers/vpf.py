@@ -12,7 +12,14 @@ from typing import Literal
 
 from coord.controllers.base import register
 from coord.controllers.ds import DSController
-from coord.ds_kernel import COMBINE, DISTANCE, NEIGHBOR_VELOCITY, REPULSION, REPULSION_FROM, Switches
+from coord.ds_kernel import (
+    COMBINE,
+    DISTANCE,
+    NEIGHBOR_VELOCITY,
+    REPULSION,
+    REPULSION_FROM,
+    Switches,
+)
 
 
 @dataclass(frozen=True)

@@ -16,8 +16,14 @@ import numpy as np
 
 from coord.controllers.base import register
 from coord.controllers.ds import DSController
-from coord.ds_kernel import (COMBINE, DISTANCE, NEIGHBOR_VELOCITY, REPULSION, REPULSION_FROM,
-                             Switches)
+from coord.ds_kernel import (
+    COMBINE,
+    DISTANCE,
+    NEIGHBOR_VELOCITY,
+    REPULSION,
+    REPULSION_FROM,
+    Switches,
+)
 from coord.world import World, limit_speed
 
 

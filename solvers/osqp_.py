@@ -1,0 +1,249 @@
+"""OSQP back-end ("osqp") through the direct ``osqp.OSQP`` API.
+
+One native solver per problem shape ``(n, m)`` (the pattern is dense, see ``_common``),
+kept in a small per-instance LRU cache (batches: one per ``(n, m, batch size)``). The
+first QP of a shape pays ``setup`` (``build_time_s``); later ones call
+``update(q, l, u, Px, Ax)`` (counted in ``solve_time_s``, ``build_time_s == 0.0``) and
+OSQP warm-starts from the previous solution when ``settings.warm_start`` (the warm start
+is reset to zero after a non-ok solve). Cones are UNSUPPORTED: replace them with
+``solvers.polygon.replace_cones``.
+
+On a cache hit the update and solve go to the wrapper's pybind core (``OSQP._solver``,
+OSQP 1.x) when it is there: the same ``update_data_vec`` / ``update_data_mat`` / ``solve``
+calls the wrapper makes, minus its per-call overhead (``constant()`` looked up by scanning
+``dir()`` twice per ``update``, a copy of every info field per ``solve``), about 70 us of
+a ~180 us call; otherwise the public ``update`` / ``solve``.
+
+OSQP 1.1.3 prints "Polishing not needed - no active set detected at optimal point" (and
+"ERROR in ..." lines for a non-convex P) through Python's ``sys.stdout`` even with
+``verbose=False``; unless ``verbose``, setup/update/solve run under ``quiet_stdout``
+(a ``redirect_stdout``, about 1 us).
+
+Status mapping (``info.status_val``): SOLVED -> SOLVED; SOLVED_INACCURATE ->
+SOLVED_INACCURATE; PRIMAL_INFEASIBLE(_INACCURATE) -> PRIMAL_INFEASIBLE;
+DUAL_INFEASIBLE(_INACCURATE) -> DUAL_INFEASIBLE; MAX_ITER_REACHED -> MAX_ITER;
+TIME_LIMIT_REACHED -> TIME_LIMIT; NON_CVX (or a failed setup factorization) ->
+INVALID_PROBLEM; other exceptions -> NUMERICAL_ERROR; UNSOLVED / SIGINT -> OTHER.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from collections.abc import Sequence
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from solvers._common import (
+    block_diag_csc,
+    clock,
+    dense_csc,
+    finish,
+    quiet_stdout,
+    split_time,
+    upper_csc,
+    upper_pattern,
+)
+from solvers.base import QP, Settings, Solution, SolverBase, Status
+
+_STATUS = {
+    "OSQP_SOLVED": Status.SOLVED,
+    "OSQP_SOLVED_INACCURATE": Status.SOLVED_INACCURATE,
+    "OSQP_PRIMAL_INFEASIBLE": Status.PRIMAL_INFEASIBLE,
+    "OSQP_PRIMAL_INFEASIBLE_INACCURATE": Status.PRIMAL_INFEASIBLE,
+    "OSQP_DUAL_INFEASIBLE": Status.DUAL_INFEASIBLE,
+    "OSQP_DUAL_INFEASIBLE_INACCURATE": Status.DUAL_INFEASIBLE,
+    "OSQP_MAX_ITER_REACHED": Status.MAX_ITER,
+    "OSQP_TIME_LIMIT_REACHED": Status.TIME_LIMIT,
+    "OSQP_NON_CVX": Status.INVALID_PROBLEM,
+}
+
+
+def osqp_options(s: Settings) -> dict[str, Any]:
+    """Translate ``Settings`` to OSQP 1.x setup keywords."""
+    return {
+        "eps_abs": s.eps_abs,
+        "eps_rel": s.eps_rel,
+        "max_iter": int(s.max_iter),
+        "time_limit": 1e10 if s.time_limit_s is None else float(s.time_limit_s),
+        "warm_starting": bool(s.warm_start),
+        "polishing": bool(s.polish),
+        "verbose": bool(s.verbose),
+    }
+
+
+class _Result(NamedTuple):
+    """What a solve returns, read from OSQP's info/solution."""
+
+    x: np.ndarray
+    y: np.ndarray
+    status_val: int
+    status: str
+    iterations: int
+    status_polish: int
+
+
+_INFTY = 1e30  # OSQP_INFTY: the wrapper clips l/u to +-1e30
+
+
+def _solve_public(solver: Any) -> _Result:
+    res = solver.solve(raise_error=False)
+    i = res.info
+    return _Result(res.x, res.y, i.status_val, i.status, int(i.iter), i.status_polish)
+
+
+def _update_solve_core(core: Any, q: np.ndarray, lo: np.ndarray, up: np.ndarray,
+                       Px: np.ndarray, Ax: np.ndarray) -> _Result:
+    """``OSQP.update`` + ``OSQP.solve`` on the wrapper's pybind core (same calls, without
+    the wrapper's per-call ``constant()`` lookups and info copy: ~70 us less per call)."""
+    core.update_data_vec(q=q, l=np.maximum(lo, -_INFTY), u=np.minimum(up, _INFTY))
+    if Px.size or Ax.size:
+        core.update_data_mat(P_x=Px, P_i=None, A_x=Ax if Ax.size else None, A_i=None)
+    core.solve()
+    i, sol = core.info, core.solution
+    return _Result(np.array(sol.x), np.array(sol.y), i.status_val, i.status, int(i.iter),
+                   i.status_polish)
+
+
+_NONCVX_ERROR = 4  # osqp.ext_builtin.osqp_error_type.OSQP_NONCVX_ERROR in OSQP 1.x
+
+
+def _exception_status(exc: Exception) -> Status:
+    """Status of an exception raised by OSQP setup/update/solve."""
+    code = exc.args[0] if exc.args else None
+    if code == _NONCVX_ERROR or "convex" in str(exc).lower():
+        return Status.INVALID_PROBLEM
+    return Status.NUMERICAL_ERROR
+
+
+class OsqpSolver(SolverBase):
+    """OSQP with per-shape caching, the ``update`` path and block-diagonal batches."""
+
+    name = "osqp"
+
+    def __init__(self, settings: Settings | None = None, cache_size: int = 8) -> None:
+        super().__init__(settings)
+        import osqp
+
+        self._cache: OrderedDict[tuple, Any] = OrderedDict()
+        self._cache_size = cache_size
+        self._status_names = {getattr(osqp.SolverStatus, k): k for k in _STATUS}
+        self._tri: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def _data(self, qp: QP) -> tuple[np.ndarray, ...]:
+        """``(Px, q, Ax, l, u)``: CSC data of the dense patterns and the bound vectors."""
+        n = qp.n
+        if n not in self._tri:
+            self._tri[n] = upper_pattern(n)[2:]
+        rows, cols = self._tri[n]
+        if not qp.m:
+            return qp.P[rows, cols], qp.q, np.zeros(0), np.zeros(0), np.zeros(0)
+        return qp.P[rows, cols], qp.q, qp.A.ravel(order="F"), qp.l, qp.u
+
+    def _native(self, key: tuple, qps: Sequence[QP]) -> tuple[_Result, bool, float, float]:
+        """Set up or update the cached solver ``key`` with ``qps`` stacked block-diagonally
+        and solve; returns ``(result, cache_hit, build_s, solve_s)``."""
+        import osqp
+
+        t0 = clock()
+        if len(qps) == 1:
+            Px, q, Ax, lo, up = self._data(qps[0])
+        else:
+            datas = [self._data(qp) for qp in qps]
+            Px, q, Ax, lo, up = (np.concatenate([d[i] for d in datas]) for i in range(5))
+        solver = self._cache.get(key)
+        hit, build = solver is not None, 0.0
+        try:
+            with quiet_stdout(not self.settings.verbose):
+                if solver is None:
+                    P = block_diag_csc([upper_csc(qp.P) for qp in qps])
+                    A = block_diag_csc([dense_csc(qp.A if qp.m else np.zeros((0, qp.n)))
+                                        for qp in qps])
+                    solver = osqp.OSQP()
+                    solver.setup(P, q, A, lo, up, **osqp_options(self.settings))
+                    self._cache[key] = solver
+                    while len(self._cache) > self._cache_size:
+                        self._cache.popitem(last=False)
+                    build = clock() - t0
+                    t0 = clock()
+                    res = _solve_public(solver)
+                elif hasattr(getattr(solver, "_solver", None), "update_data_vec"):
+                    self._cache.move_to_end(key)  # OSQP 1.x: the wrapper's pybind core
+                    res = _update_solve_core(solver._solver, q, lo, up, Px, Ax)
+                else:
+                    self._cache.move_to_end(key)
+                    solver.update(q=q, l=lo, u=up, Px=Px, Ax=Ax)
+                    res = _solve_public(solver)
+        except Exception:
+            self._cache.pop(key, None)
+            raise
+        return res, hit, build, clock() - t0
+
+    def _status(self, key: tuple, res: _Result) -> Status:
+        status = _STATUS.get(self._status_names.get(res.status_val, ""), Status.OTHER)
+        solver = self._cache.get(key)
+        if status in (Status.INVALID_PROBLEM, Status.NUMERICAL_ERROR, Status.OTHER):
+            self._cache.pop(key, None)  # the native solver may be left unusable
+        elif not status.ok and self.settings.warm_start and solver is not None:
+            solver.warm_start(x=np.zeros(len(res.x)), y=np.zeros(len(res.y)))
+        return status
+
+    def solve(self, qp: QP) -> Solution:
+        if qp.cones:
+            return self.unsupported(
+                "osqp has no cones; replace each SOC by polygon rows "
+                "(solvers.polygon.replace_cones)"
+            )
+        key = (qp.n, qp.m)
+        t0 = clock()
+        try:
+            res, hit, build, solve = self._native(key, [qp])
+        except Exception as exc:  # noqa: BLE001  any native failure becomes a status
+            return finish(qp, self.name, _exception_status(exc), None, None, iterations=None,
+                          build_time_s=0.0, solve_time_s=clock() - t0,
+                          info={"native_status": f"exception {exc!r}", "message": str(exc)})
+        status = self._status(key, res)
+        info = {"native_status": res.status, "cache_hit": hit,
+                "status_polish": res.status_polish}
+        return finish(qp, self.name, status, res.x, res.y, iterations=res.iterations,
+                      build_time_s=build, solve_time_s=solve, info=info)
+
+    def solve_batch(self, qps: Sequence[QP]) -> list[Solution]:
+        """Problems of one shape are solved as one block-diagonal QP (``bench.run_batch``,
+        shared loaded machine: 1.3-1.8x faster than a loop for 10 controller QPs,
+        1.4-2.7x for 20; equal for 1). Each solution gets ``1/k`` of the
+        batch's build and solve time and ``info["batch_size"] = k``; the iteration count is
+        the joint one. When the joint status is not ok, the group is re-solved one by one
+        so each problem gets its own status. Problems with cones, or alone in their shape,
+        go through ``solve``."""
+        out: list[Solution | None] = [None] * len(qps)
+        groups: dict[tuple[int, int], list[int]] = {}
+        for i, qp in enumerate(qps):
+            if qp.cones:
+                out[i] = self.solve(qp)
+            else:
+                groups.setdefault((qp.n, qp.m), []).append(i)
+        for (n, m), idx in groups.items():
+            group = [qps[i] for i in idx]
+            sols = self._solve_block((n, m, len(idx)), group) if len(idx) > 1 else None
+            for i, sol in zip(idx, sols or [self.solve(qp) for qp in group]):
+                out[i] = sol
+        return [s for s in out if s is not None]
+
+    def _solve_block(self, key: tuple, qps: list[QP]) -> list[Solution] | None:
+        try:
+            res, hit, build, solve = self._native(("block",) + key, qps)
+        except Exception:  # noqa: BLE001  the caller falls back to one-by-one solves
+            return None
+        status = self._status(("block",) + key, res)
+        if not status.ok:
+            return None
+        n, m, k = key
+        xs, ys = np.asarray(res.x).reshape(k, n), np.asarray(res.y).reshape(k, m)
+        return [
+            finish(qp, self.name, status, xs[i], ys[i], iterations=res.iterations,
+                   build_time_s=split_time(build, k), solve_time_s=split_time(solve, k),
+                   info={"native_status": res.status, "cache_hit": hit,
+                         "batch_size": k, "status_polish": res.status_polish})
+            for i, qp in enumerate(qps)
+        ]

@@ -1,0 +1,131 @@
+"""VPFM-QP: equal to VPFM with constraints off, safe with them on, and failures handled."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import shapely
+
+from coord import scenario as scenarios
+from coord.collision import CollisionWorld
+from coord.controllers import make_controller
+from coord.errors import CoordError
+from coord.proximity import point_pairs, sense
+from coord.sim import simulate
+from coord.world import World
+
+OFF = {"speed_limit": False, "omega_limit": False, "safety": False}
+
+
+def _states(path: str, radius: float, seed: int, steps: int, every: int) -> list[World]:
+    """World states along a VPFM episode (copies), for step-by-step comparisons."""
+    sc = scenarios.load(path, {"radius": radius})
+    rng = np.random.default_rng(seed)
+    world = scenarios.build(sc, rng)
+    ctrl = make_controller("vpfm")
+    ctrl.reset(world, rng)
+    out = []
+    for k in range(steps):
+        cmd = ctrl.command(world, k * sc.dt)
+        if k % every == 0:
+            out.append(_copy(world))
+        world.step(cmd.velocities, sc.dt)
+    return out
+
+
+def _copy(w: World) -> World:
+    return World(polygons=w.polygons, poses=w.poses.copy(), targets=w.targets.copy(),
+                 v_max=w.v_max, omega_max=w.omega_max, sensing_radius=w.sensing_radius,
+                 buffer=w.buffer, edge_points=w.edge_points, velocities=w.velocities.copy(),
+                 tol_pos=w.tol_pos, tol_ang=w.tol_ang, dt=w.dt)
+
+
+@pytest.mark.parametrize("solver,tol", [("lstsq", 1e-9), ("osqp", 1e-5), ("clarabel", 1e-5),
+                                        ("cvxpy-clarabel", 1e-5), ("casadi-qpoases", 1e-5)])
+def test_with_constraints_off_every_backend_reproduces_vpfm(solver, tol):
+    states = _states("scenarios/dense_hexagons.toml", 0.4, 3, 60, 20 if "cvxpy" in solver else 6)
+    for world in states:
+        ref, qp = make_controller("vpfm"), make_controller("vpfm_qp", {**OFF, "solver": solver})
+        for c in (ref, qp):
+            c.reset(world, np.random.default_rng(0))
+        a = ref.command(world, 0.0).velocities
+        b = qp.command(world, 0.0)
+        assert b.info.fallbacks == 0
+        np.testing.assert_allclose(b.velocities, a, atol=tol, rtol=0)
+
+
+def test_the_nearest_point_pair_of_each_neighbour_is_fcl_s():
+    for world in _states("scenarios/antipodal.toml", 0.9, 2, 300, 30):
+        i, k, d, p_i, p_k = point_pairs(sense(world))
+        cw = CollisionWorld(world.polygons)
+        cw.set_poses(world.poses)
+        pairs = set(zip(i.tolist(), k.tolist()))
+        assert pairs
+        for a, b in pairs:
+            sel = (i == a) & (k == b)
+            j = np.flatnonzero(sel)[np.argmin(d[sel])]
+            fd, _, _ = cw.distance(a, b)
+            assert d[j] == pytest.approx(fd, abs=1e-7)
+            assert np.linalg.norm(p_i[j] - p_k[j]) == pytest.approx(fd, abs=1e-7)
+            assert world.polygons[a].to_shapely(world.poses[a]).exterior.distance(
+                shapely.Point(p_i[j])) < 1e-7
+            assert world.polygons[b].to_shapely(world.poses[b]).exterior.distance(
+                shapely.Point(p_k[j])) < 1e-7
+
+
+def test_safety_rows_prevent_the_collisions_of_modulation_alone():
+    """Antipodal crossing at r = 0.3: VPFM without repulsion collides; the same attraction and
+    modulation with the (reciprocal) barrier rows in the QP keeps every gap above zero."""
+    sc = scenarios.load("scenarios/antipodal.toml", {"radius": 0.3, "t_max": 30.0})
+
+    def run(method, opts):
+        rng = np.random.default_rng(0)
+        world = scenarios.build(sc, rng)
+        ctrl = make_controller(method, opts)
+        ctrl.reset(world, rng)
+        return simulate(world, ctrl, sc.dt, sc.steps).record
+
+    assert run("vpfm", {"repulsion": False})["outcome"] == "collision"
+    rec = run("vpfm_qp", {"repulsion": False, "reciprocal": True, "solver": "osqp"})
+    assert rec["outcome"] != "collision"
+    assert rec["min_clearance_m"] > 0.01
+    assert rec["solver"]["failures"] == 0
+
+
+@pytest.mark.parametrize("solver,cone", [("clarabel", "soc"), ("osqp", "kgon")])
+def test_speed_limit_holds_inside_the_qp(solver, cone):
+    world = _states("scenarios/antipodal.toml", 0.5, 1, 1, 1)[0]
+    ctrl = make_controller("vpfm_qp", {"solver": solver, "cone": cone, "safety": False})
+    ctrl.reset(world, np.random.default_rng(0))
+    qps = ctrl.problems(world, cone=ctrl.uses_cone)
+    import solvers
+
+    sols = [ctrl.solver.solve(qp) for qp in qps]
+    speed = np.array([np.hypot(*s.x[:2]) for s in sols])
+    assert np.all(speed <= world.v_max * (1 + 1e-6))
+    unconstrained = [solvers.make_solver("lstsq").solve(
+        solvers.QP(qp.P, qp.q)) for qp in qps]
+    assert any(np.hypot(*u.x[:2]) > v for u, v in zip(unconstrained, world.v_max))  # binding
+
+
+def test_a_failing_solver_stops_the_robot_and_the_run_goes_on():
+    # lstsq cannot take rows: every QP comes back UNSUPPORTED -> every robot brakes
+    sc = scenarios.load("scenarios/antipodal.toml", {"radius": 0.3, "t_max": 1.0})
+    world = scenarios.build(sc, np.random.default_rng(0))
+    ctrl = make_controller("vpfm_qp", {"solver": "lstsq", "cone": "kgon"})
+    ctrl.reset(world, np.random.default_rng(0))
+    rec = simulate(world, ctrl, sc.dt, sc.steps).record
+    assert rec["outcome"] == "deadlock" and rec["steps"] == sc.steps
+    assert rec["fallbacks"] == world.n * sc.steps
+    assert rec["solver"]["statuses"] == {"UNSUPPORTED": world.n * (sc.steps + 1)}
+    np.testing.assert_array_equal(world.poses, scenarios.build(
+        sc, np.random.default_rng(0)).poses)
+
+
+def test_config_errors_name_the_key():
+    with pytest.raises(CoordError, match="solver.*available: .*osqp"):
+        make_controller("vpfm_qp", {"solver": "gurobi"})
+    with pytest.raises(CoordError, match="cone"):
+        make_controller("vpfm_qp", {"solver": "osqp", "cone": "soc"})
+    with pytest.raises(CoordError, match="alpha"):
+        make_controller("vpfm_qp", {"alpha": 0.0})
