@@ -86,7 +86,7 @@ def test_safety_rows_prevent_the_collisions_of_modulation_alone():
         return simulate(world, ctrl, sc.dt, sc.steps).record
 
     assert run("vpfm", {"repulsion": False})["outcome"] == "collision"
-    rec = run("vpfm_qp", {"repulsion": False, "reciprocal": True, "solver": "osqp"})
+    rec = run("vpfm_qp", {"repulsion": False, "reciprocal": True})
     assert rec["outcome"] != "collision"
     assert rec["min_clearance_m"] > 0.01
     assert rec["solver"]["failures"] == 0

@@ -2,7 +2,7 @@
 
 Attraction, modulation and repulsion are VPFM's (eqs. 1-14). Each robot then solves
 
-    min  ||W (A xi - b)||^2 + rho s^2     over xi = (vx, vy, omega) and a slack s >= 0
+    min  ||W (A xi - b)||^2 + rho_1 s + rho_2 s^2   over xi = (vx, vy, omega), slack s >= 0
     s.t. ||(vx, vy)|| <= v_max            (a cone, or an inscribed K-gon without cones)
          |omega| <= omega_max
          n . (v + omega x (p_i - x_i)) + s >= n . v_k(p_k) - alpha (d - d_safe) / dt
@@ -38,7 +38,8 @@ CONE_BACKENDS = ("clarabel", "cvxpy-clarabel")
 
 @dataclass(frozen=True)
 class VPFMQPConfig(VPFMConfig):
-    solver: str = "osqp"  # a back-end of `solvers.available()`
+    solver: str = "clarabel"  # a back-end of `solvers.available()` (ADMM, osqp, needs many
+    # iterations here: H is ill-conditioned when one control point dominates the weights)
     profile: Literal["default", "realtime", "high_accuracy"] = "default"
     speed_limit: bool = True  # ||(vx, vy)|| <= v_max inside the QP
     cone: Literal["auto", "soc", "kgon"] = "auto"  # auto: a cone where the back-end has cones
@@ -47,7 +48,8 @@ class VPFMQPConfig(VPFMConfig):
     safety: bool = True  # the discrete-time CBF rows
     alpha: float = 0.5  # CBF decay per step, h_{t+1} >= (1 - alpha) h_t
     d_safe: float = 0.02  # CBF margin [m]
-    slack_penalty: float = 1.0e4  # rho (the weights W are normalized to max 1 per robot)
+    slack_linear: float = 1000.0  # rho_1 s: an exact penalty (the weights W have max 1 per robot)
+    slack_quadratic: float = 1.0  # rho_2 s^2, for strict convexity
     max_rows: int = 12  # safety rows per robot: its nearest point pairs
     reciprocal: bool = False  # True: each robot takes half the decay budget, alpha h / (2 dt),
     # and ignores the neighbour's velocity (both sides run the same constraint)
@@ -67,8 +69,8 @@ class VPFMQPConfig(VPFMConfig):
             yield "alpha", f"must lie in (0, 1], got {self.alpha}"
         if self.d_safe < 0:
             yield "d_safe", f"must be non-negative, got {self.d_safe}"
-        if not self.slack_penalty > 0:
-            yield "slack_penalty", f"must be positive, got {self.slack_penalty}"
+        if not (self.slack_linear > 0 and self.slack_quadratic > 0):
+            yield "slack_linear", "slack_linear and slack_quadratic must be positive"
         if self.max_rows < 1:
             yield "max_rows", f"must be at least 1, got {self.max_rows}"
 
@@ -103,7 +105,8 @@ class VPFMQP(VPFM):
         q = np.zeros((world.n, nv))
         q[:, :3] = -2.0 * g
         if self.cfg.safety:
-            p[:, 3, 3] = 2.0 * self.cfg.slack_penalty
+            p[:, 3, 3] = 2.0 * self.cfg.slack_quadratic
+            q[:, 3] = self.cfg.slack_linear
         a, lo, hi = self.template(world, cone)
         a, lo = a.copy(), lo.copy()
         if self.cfg.safety:

@@ -1,0 +1,528 @@
+"""CBF-MPC: duality-based control barrier functions between polytopes in an NMPC (baseline).
+
+Thirugnanam, Zeng, Sreenath, "Duality-based convex optimization for real-time obstacle
+avoidance between polytopes with control barrier functions", ICRA 2022 (arXiv 2109.12313),
+adapted to decentralized omni-directional polygon robots: every robot solves its own NLP.
+
+Robot i, horizon N, barrier steps k = 1..N_c, inputs u_k = (vx, vy, omega)_k world frame:
+
+    min  sum_{k=1..N} c_k (w_pos ||p_k - p*||^2 + w_ang (phi_k - phi*)^2)
+         + sum_{k=0..N-1} (w_input |u_k|_rho^2 + w_rate |u_k - u_{k-1}|_rho^2)
+         + w_relax sum_{k=1..N_c} (omega_k - 1)^2 + w_dual sum (||lam||^2 + ||mu||^2)
+    s.t. x_{k+1} = x_k + dt u_k (Euler, x_0 the current pose; states are variables with these
+           equality rows, or eliminated with `shooting = "single"`),
+         vx_k^2 + vy_k^2 <= v_max^2 (a row), |omega_k| <= omega_max and |vx|, |vy| <= v_max
+           (bounds), omega_k >= 0, and for every active obstacle slot s, own convex piece p and
+           k = 1..N_c, with lam (M_p,), mu (M_max,) decision variables of that (s, p, k):
+           -b_p^T lam - g_s^T mu - delta_k^T R(theta_k) A_p^T lam
+                                   >= omega_k gamma^k (h0_{s,p} - d_m) + d_m,
+           R(theta_k) A_p^T lam + G_s^T mu = 0,   ||A_p^T lam||^2 <= 1,   lam, mu >= 0,
+where c_k = 1 (c_N = w_terminal), |u|_rho^2 = vx^2 + vy^2 + (rho omega)^2 with rho the robot's
+circumradius (omega as rim speed), phi* = phi_0 + wrap(phi_target - phi_0) (the wrapped
+orientation error is quadratic), {A_p y <= b_p} the robot's piece and {G_s y <= g_s} the
+obstacle's in their body frames (unit rows), (theta_k, delta_k) = (phi_k - phi_s,k,
+R(phi_s,k)^T (t_k - t_s,k)) the robot's step-k pose relative to the obstacle piece's predicted
+pose (constant velocity: pose_s + k dt vel_s, its velocity of the last step; walls static),
+h0 the current piece-to-piece distance, d_m = `margin`. The left side of the first row is the
+dual objective of the distance program (see `cbf_mpc_dual`): for any feasible (lam, mu) it is
+a lower bound of the distance at step k, so the barrier holds for the true distance.
+
+Slots: up to K = `max_neighbors` robots within the sensing radius (polygon distance), the K
+nearest, each with P_max slots (P_max: most convex pieces of any robot), plus one slot per
+convex wall piece (active within the sensing radius). A robot keeps its slot while it stays
+among the K nearest. Inactive slots have lam = mu = 0 fixed by bounds (IPOPT drops fixed
+variables) and free rows, so one NLP is built per robot shape and slot count and only
+re-parameterized. Cost per robot: N_c * P_i * S dual sets, each M_p + M_max variables and
+4 rows (S = K P_max + wall pieces, M_max the most edges of an obstacle piece); a non-convex
+robot of P_i pieces thus costs P_i times a convex one, and a non-convex world P_max times.
+
+Solving: each NLP is a casadi SX `nlpsol` built once per (shape, slot layout, config) and
+cached per process. Each step starts from the previous solution shifted by one step (states
+rolled out from the current pose), with the dual variables of every active (s, p, k) set to the
+closed-form distance duals at that guess's step-k poses (`dual_init = "predicted"`; "current":
+the current distance's duals, for new slots only) and omega_k the value closest to 1 keeping
+the guess feasible. It is solved first warm (IPOPT warm start with the shifted lam_x, lam_g,
+mu_init 1e-4, at most `warm_max_iter` iterations), and if that fails cold (the same primal
+guess, IPOPT's own multipliers). A failed solve (stats()['success'] False, or an exception) is
+recorded in the step's solver_calls and that robot commands zero (brakes) for the step.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from coord.collision import convex_pieces
+from coord.controllers.base import Command, StepInfo, register
+from coord.controllers.cbf_mpc_dual import Piece, barrier_rows, dual_distance
+from coord.geometry import wrap_angle
+from coord.world import World
+
+_DEFAULT_OPTIONS: dict[str, Any] = {
+    "print_time": False, "error_on_fail": False,
+    "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.linear_solver": "mumps",
+    "ipopt.max_iter": 100, "ipopt.tol": 1e-4, "ipopt.acceptable_tol": 1e-3,
+    "ipopt.acceptable_constr_viol_tol": 1e-4, "ipopt.acceptable_iter": 5,
+}
+_WARM_OPTIONS: dict[str, Any] = {
+    "ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
+    "ipopt.warm_start_mult_bound_push": 1e-6, "ipopt.mu_init": 1e-4,
+}
+
+
+@dataclass(frozen=True)
+class CBFMPCConfig:
+    """CBF-MPC parameters. horizon, cbf_steps and gamma are the paper's; weights, margin,
+    K and the solver settings are our choices (the paper gives no numbers for this use)."""
+
+    horizon: int = 11  # N, prediction steps (paper: 11)
+    cbf_steps: int = 6  # N_c, barrier constraints on steps 1..N_c (paper: 6)
+    gamma: float = 0.8  # decay rate of the discrete-time CBF (paper: 0.8)
+    margin: float = 0.05  # d_m [m], safety margin in the barrier
+    max_neighbors: int = 6  # K robot slots (nearest first within the sensing radius)
+    prediction: Literal["constant_velocity", "static"] = "constant_velocity"  # neighbours'
+    # poses over the horizon: at their velocity of the last step, or held at the current pose
+    w_pos: float = 1.0  # position tracking [1/m^2]
+    w_ang: float = 0.1  # orientation tracking [1/rad^2]
+    w_terminal: float = 5.0  # multiplies the tracking weights at k = N
+    w_input: float = 0.01  # input regularization (omega as rim speed)
+    w_rate: float = 0.1  # input rate regularization, u_{-1} the last command
+    w_relax: float = 1.0  # penalty on (omega_k - 1)^2 of the relaxation variables
+    w_dual: float = 1e-2  # regularization ||lam||^2 + ||mu||^2 (curvature for IPOPT; any
+    # feasible dual pair still bounds the distance from below, so safety is unaffected)
+    barrier: bool = True  # False: no barrier constraints (plain tracking MPC)
+    dt: float = 0.1  # Euler step [s] when the world does not carry the simulation's dt
+    # (World.dt) and until two calls reveal it
+    solver: str = "ipopt"  # casadi nlpsol plugin
+    solver_options: dict[str, Any] = field(default_factory=dict)  # merged over the defaults
+    warm_start: bool = True  # first try IPOPT warm-started with the shifted previous
+    # multipliers (mu_init 1e-4); if that fails, re-solve cold from the same primal guess
+    warm_max_iter: int = 25  # iteration cap of the warm attempt
+    shooting: Literal["multiple", "single"] = "multiple"  # states as variables, or eliminated
+    dual_init: Literal["predicted", "current"] = "predicted"  # dual variables' initial guess:
+    # the closed-form distance duals at the guess's predicted poses of step k, or (the original)
+    # those of the current distance for every step (then only for slots new this step)
+
+    def check(self):
+        if self.horizon < 1:
+            yield "horizon", f"must be at least 1, got {self.horizon}"
+        if not 1 <= self.cbf_steps <= self.horizon:
+            yield "cbf_steps", f"must be in 1..horizon ({self.horizon}), got {self.cbf_steps}"
+        if not 0 < self.gamma <= 1:
+            yield "gamma", f"must be in (0, 1], got {self.gamma}"
+        if not self.margin >= 0:
+            yield "margin", f"must be non-negative, got {self.margin}"
+        if self.max_neighbors < 0:
+            yield "max_neighbors", f"must be non-negative, got {self.max_neighbors}"
+        if not self.w_pos > 0:
+            yield "w_pos", f"must be positive, got {self.w_pos}"
+        for name in ("w_ang", "w_terminal", "w_input", "w_rate", "w_relax", "w_dual"):
+            if not getattr(self, name) >= 0:
+                yield name, f"must be non-negative, got {getattr(self, name)}"
+        if self.warm_max_iter < 1:
+            yield "warm_max_iter", f"must be at least 1, got {self.warm_max_iter}"
+        if not self.dt > 0:
+            yield "dt", f"must be positive, got {self.dt}"
+        if not self.solver.strip():
+            yield "solver", "must name a casadi nlpsol plugin (e.g. 'ipopt')"
+        for key in self.solver_options:
+            if not key.strip():
+                yield "solver_options", "option names must be non-empty"
+
+    def options(self, warm: bool = False) -> dict[str, Any]:
+        """nlpsol options: our IPOPT defaults, then `solver_options`; for the warm-start
+        solver also IPOPT's warm-start settings and at most `warm_max_iter` iterations."""
+        ipopt = self.solver == "ipopt"
+        opts = dict(_DEFAULT_OPTIONS) if ipopt else {}
+        opts.update(self.solver_options)
+        if ipopt and warm:
+            opts.update(_WARM_OPTIONS)
+            opts["ipopt.max_iter"] = min(self.warm_max_iter, opts.get("ipopt.max_iter", 3000))
+        return opts
+
+
+class _Problem:
+    """One NLP (built once) and the index layout of its variables, rows and parameters."""
+
+    def __init__(self, cfg: CBFMPCConfig, pieces: list[Piece], rho: float, n_slots: int,
+                 m_max: int):
+        import casadi as ca
+
+        n, nc, ns, npc = cfg.horizon, cfg.cbf_steps, n_slots, len(pieces)
+        self.n, self.nc, self.ns, self.npc, self.m_max = n, nc, ns, npc, m_max
+        t0 = time.perf_counter()
+        u = ca.SX.sym("u", 3, n)
+        w = ca.SX.sym("omega", nc)
+        x0, tgt, uprev, dt = (ca.SX.sym(s, k) for s, k in
+                              (("x0", 3), ("target", 3), ("uprev", 3), ("dt", 1)))
+        slot_par = [ca.SX.sym(f"slot{s}", 3 * m_max + 6 + npc) for s in range(ns)]
+        self.slot_p0 = 10  # parameters: x0, target, uprev, dt, then each slot's block
+        self.slot_np = 3 * m_max + 6 + npc
+        scale = ca.DM([1.0, 1.0, rho * rho])
+        multiple = cfg.shooting == "multiple"
+        xvar = ca.SX.sym("x", 3, n) if multiple else ca.SX(3, 0)
+        x, cost, prev = x0, 0, uprev
+        xs, dyn = [], []
+        for k in range(n):
+            uk = u[:, k]
+            cost += cfg.w_input * ca.dot(scale, uk * uk)
+            cost += cfg.w_rate * ca.dot(scale, (uk - prev) ** 2)
+            prev = uk
+            if multiple:  # x_{k+1} - x_k - dt u_k = 0
+                dyn.append(xvar[:, k] - x - dt * uk)
+                x = xvar[:, k]
+            else:  # states eliminated
+                x = x + dt * uk
+            xs.append(x)
+            c = cfg.w_terminal if k == n - 1 else 1.0
+            e = x - tgt
+            cost += c * (cfg.w_pos * (e[0] ** 2 + e[1] ** 2) + cfg.w_ang * e[2] ** 2)
+        cost += cfg.w_relax * ca.sumsqr(w - 1)
+        rows = [u[0, :].T ** 2 + u[1, :].T ** 2, *dyn]  # speed rows (n,), dynamics (3n,)
+        # z = [u (3n), x_1..x_n (3n, multiple shooting only), omega (nc), duals]
+        self.x_at = 3 * n if multiple else None
+        self.w_at = 6 * n if multiple else 3 * n
+        duals, self.dual_index = [], {}  # (s, p, k) -> (lam slice, mu slice) in z
+        z_at = self.w_at + nc
+        self.row_index = {}  # (s, p, k) -> first of its 4 rows
+        g_at = g_at0 = 4 * n if multiple else n
+        for s in range(ns):
+            sp = slot_par[s]
+            gm = ca.reshape(sp[:2 * m_max], 2, m_max).T  # (m_max, 2), row-major input
+            gv = sp[2 * m_max:3 * m_max]
+            pose, vel = sp[3 * m_max:3 * m_max + 3], sp[3 * m_max + 3:3 * m_max + 6]
+            h0 = sp[3 * m_max + 6:]
+            for p, piece in enumerate(pieces):
+                for k in range(1, nc + 1):
+                    lam, mu = ca.SX.sym(f"l{s}_{p}_{k}", piece.m), ca.SX.sym(f"m{s}_{p}_{k}", m_max)
+                    duals += [lam, mu]
+                    self.dual_index[s, p, k] = (slice(z_at, z_at + piece.m),
+                                                slice(z_at + piece.m, z_at + piece.m + m_max))
+                    z_at += piece.m + m_max
+                    hd, eq, nrm = barrier_rows(ca, lam, mu, piece.A, piece.b, gm, gv,
+                                               xs[k - 1], pose + k * dt * vel)
+                    rhs = w[k - 1] * cfg.gamma ** k * (h0[p] - cfg.margin) + cfg.margin
+                    rows += [hd - rhs, eq, nrm]
+                    cost += cfg.w_dual * (ca.sumsqr(lam) + ca.sumsqr(mu))
+                    self.row_index[s, p, k] = g_at
+                    g_at += 4
+        self.slot_z = [slice(self.dual_index[s, 0, 1][0].start,
+                             self.dual_index[s, npc - 1, nc][1].stop) for s in range(ns)]
+        self.slot_g = [slice(self.row_index[s, 0, 1], self.row_index[s, npc - 1, nc] + 4)
+                       for s in range(ns)]
+        z = ca.vertcat(ca.vec(u), ca.vec(xvar), w, *duals)
+        par = ca.vertcat(x0, tgt, uprev, dt, *slot_par)
+        g = ca.vertcat(*rows)
+        self.nz, self.ng, self.np_ = z.numel(), g.numel(), par.numel()
+        self.rows = ca.Function("rows", [z, par], [g])  # the constraint rows, for checks
+        nlp = {"x": z, "f": cost, "g": g, "p": par}
+        self.solvers = {}  # "cold": primal guess only; "warm": also the previous multipliers
+        try:
+            for kind in ("cold", "warm") if cfg.warm_start else ("cold",):
+                self.solvers[kind] = ca.nlpsol(f"cbf_mpc_{kind}", cfg.solver, nlp,
+                                               cfg.options(kind == "warm"))
+        except RuntimeError as exc:
+            from coord.errors import CoordError
+            raise CoordError(f"cannot build the NLP solver: {str(exc).strip().splitlines()[-1]}",
+                             field="solver") from None
+        self.build_s = time.perf_counter() - t0
+        # bound templates: inactive slots have lam = mu = 0 and free rows
+        self.lbx, self.ubx = np.zeros(self.nz), np.zeros(self.nz)
+        self.lbx[3 * n:self.w_at], self.ubx[3 * n:self.w_at] = -np.inf, np.inf  # states
+        self.lbx[self.w_at:self.w_at + nc], self.ubx[self.w_at:self.w_at + nc] = 0.0, np.inf
+        self.lbg, self.ubg = np.full(self.ng, -np.inf), np.full(self.ng, np.inf)
+        self.lbg[n:g_at0], self.ubg[n:g_at0] = 0.0, 0.0  # dynamics
+        self.shift_z = self._shift(n, nc, pieces, z_size=self.nz)
+        self.shift_g = self._shift_rows(n, nc)
+
+    def _shift(self, n, nc, pieces, z_size) -> np.ndarray:
+        """Index map of a one-step shift of z (step k takes step k + 1, the last repeats)."""
+        idx = np.arange(z_size)
+        uk = np.minimum(np.arange(n) + 1, n - 1)
+        idx[:3 * n] = (3 * uk[:, None] + np.arange(3)).ravel()
+        if self.x_at is not None:
+            idx[3 * n:6 * n] = 3 * n + idx[:3 * n]
+        idx[self.w_at:self.w_at + nc] = self.w_at + np.minimum(np.arange(nc) + 1, nc - 1)
+        for (s, p, k), (ls, ms) in self.dual_index.items():
+            ls2, ms2 = self.dual_index[s, p, min(k + 1, nc)]
+            idx[ls], idx[ms] = np.arange(ls2.start, ls2.stop), np.arange(ms2.start, ms2.stop)
+        return idx
+
+    def _shift_rows(self, n, nc) -> np.ndarray:
+        idx = np.arange(self.ng)
+        idx[:n] = np.minimum(np.arange(n) + 1, n - 1)
+        if self.x_at is not None:
+            idx[n:4 * n] = n + (3 * idx[:n, None] + np.arange(3)).ravel()
+        for (s, p, k), r in self.row_index.items():
+            r2 = self.row_index[s, p, min(k + 1, nc)]
+            idx[r:r + 4] = np.arange(r2, r2 + 4)
+        return idx
+
+
+_CACHE: dict[tuple, _Problem] = {}
+
+
+def _problem(cfg: CBFMPCConfig, pieces: list[Piece], rho: float, n_slots: int,
+             m_max: int) -> tuple[_Problem, bool]:
+    """The cached NLP of this layout, and whether it was built now."""
+    key = (repr(cfg), tuple(p.vertices.tobytes() for p in pieces), rho, n_slots, m_max)
+    if key in _CACHE:
+        return _CACHE[key], False
+    _CACHE[key] = prob = _Problem(cfg, pieces, rho, n_slots, m_max)
+    return prob, True
+
+
+def _pieces(vertices_list: list[np.ndarray]) -> list[Piece]:
+    return [Piece.from_vertices(v) for v in vertices_list]
+
+
+# IPOPT return statuses in the names of the shared solver statuses (solvers.Status)
+_STATUS = {"Solve_Succeeded": "SOLVED", "Solved_To_Acceptable_Level": "SOLVED_INACCURATE",
+           "Infeasible_Problem_Detected": "PRIMAL_INFEASIBLE",
+           "Maximum_Iterations_Exceeded": "MAX_ITER", "Maximum_CpuTime_Exceeded": "TIME_LIMIT",
+           "Maximum_WallTime_Exceeded": "TIME_LIMIT", "Invalid_Option": "UNSUPPORTED",
+           "Diverging_Iterates": "NUMERICAL_ERROR", "Restoration_Failed": "NUMERICAL_ERROR",
+           "Error_In_Step_Computation": "NUMERICAL_ERROR",
+           "Search_Direction_Becomes_Too_Small": "NUMERICAL_ERROR",
+           "Invalid_Number_Detected": "NUMERICAL_ERROR",
+           "Not_Enough_Degrees_Of_Freedom": "INVALID_PROBLEM"}
+
+
+def _run(solver, args: dict) -> tuple[bool, str, int, dict | None]:
+    """One nlpsol call: (success, native return status, iterations, solution); never raises."""
+    try:
+        sol = solver(**args)
+        stats = solver.stats()
+    except Exception as exc:  # noqa: BLE001  (a crashing solver must not end the run)
+        return False, f"exception: {exc}"[:200], 0, None
+    status = str(stats.get("return_status"))
+    iters = int(stats.get("iter_count", 0))
+    if iters < 0 or status == "Invalid_Option":  # IPOPT never started: the count is unset
+        iters = 0
+    return bool(stats.get("success", False)), status, iters, sol
+
+
+def _status(ok: bool, native: str) -> str:
+    if ok:
+        return "SOLVED_INACCURATE" if native == "Solved_To_Acceptable_Level" else "SOLVED"
+    return _STATUS.get(native, "OTHER")
+
+
+@register("cbf_mpc", CBFMPCConfig)
+class CBFMPC:
+    """Decentralized duality-based CBF-MPC: one NLP per robot, solved in turn each step."""
+
+    def __init__(self, cfg: CBFMPCConfig):
+        self.cfg = cfg
+
+    def reset(self, world: World, rng: np.random.Generator) -> None:
+        cfg = self.cfg
+        t0 = time.perf_counter()
+        self.pieces = [_pieces([poly.vertices] if poly.convex else convex_pieces(poly.to_shapely()))
+                       for poly in world.polygons]
+        self.walls = _pieces([v for poly, pose in world.walls
+                              for v in convex_pieces(poly.to_shapely(pose))])
+        self.p_max = max(len(p) for p in self.pieces)
+        k_slots = min(cfg.max_neighbors, world.n - 1) if cfg.barrier else 0
+        self.k_slots = k_slots
+        n_slots = k_slots * self.p_max + (len(self.walls) if cfg.barrier else 0)
+        m_max = max([q.m for ps in self.pieces for q in ps] + [q.m for q in self.walls])
+        self.problems, self.built = [], 0
+        self.pending_build = np.zeros(world.n)  # reported with each robot's first call
+        for i, poly in enumerate(world.polygons):
+            prob, new = _problem(cfg, self.pieces[i], poly.circumradius, n_slots, m_max)
+            self.problems.append(prob)
+            self.built += new
+            self.pending_build[i] = prob.build_s if new else 0.0
+        one = self.pieces[0][0]
+        dual_distance(one, np.zeros(3), one, np.array([9.0, 0.0, 0.0]))  # loads the numba kernel
+        self.build_s = time.perf_counter() - t0
+        self.slot_owner = [[-1] * k_slots for _ in range(world.n)]
+        self.warm: list[dict | None] = [None] * world.n
+        self.u_prev = np.zeros((world.n, 3))
+        self.dt, self.t_prev = cfg.dt, None
+        self.solve_s: list[float] = []
+
+    # --- sensing -------------------------------------------------------------------------
+    def _pair(self, world: World, i: int, j: int, cache: dict) -> tuple:
+        """Piece-pair distances (P_i, P_j) and duals of robots i, j (computed once per step)."""
+        if (j, i) in cache:
+            d, lam, mu = cache[j, i]  # lam on j's pieces, mu on i's: swap the roles
+            pj, pi = d.shape
+            return (d.T, [[mu[q][p] for q in range(pj)] for p in range(pi)],
+                    [[lam[q][p] for q in range(pj)] for p in range(pi)])
+        pi, pj = self.pieces[i], self.pieces[j]
+        d = np.empty((len(pi), len(pj)))
+        lam = [[None] * len(pj) for _ in pi]
+        mu = [[None] * len(pj) for _ in pi]
+        for a, qa in enumerate(pi):
+            for b, qb in enumerate(pj):
+                d[a, b], lam[a][b], mu[a][b] = dual_distance(qa, world.poses[i], qb, world.poses[j])
+        cache[i, j] = (d, lam, mu)
+        return d, lam, mu
+
+    def _slots(self, world: World, i: int, cache: dict) -> list[tuple]:
+        """Per slot: None (inactive) or (obstacle piece, its pose, its velocity, h0 (P_i,)
+        distances to robot i's pieces, their duals lam[p], mu[p], owner key)."""
+        out: list[tuple | None] = []
+        if not self.cfg.barrier:
+            return out
+        r_sen = float(world.sensing_radius[i])
+        near = []
+        reach = r_sen + world.polygons[i].circumradius
+        for j in range(world.n):
+            if j == i or (np.hypot(*(world.poses[j, :2] - world.poses[i, :2]))
+                          > reach + world.polygons[j].circumradius):
+                continue
+            d, lam, mu = self._pair(world, i, j, cache)
+            if d.min() <= r_sen:
+                near.append((float(d.min()), j, d, lam, mu))
+        near.sort(key=lambda r: r[0])
+        near = near[:self.k_slots]
+        chosen = {r[1]: r for r in near}
+        owner = self.slot_owner[i]
+        for s, j in enumerate(owner):  # sticky: keep a slot while its robot stays chosen
+            if j not in chosen:
+                owner[s] = -1
+        for r in near:
+            if r[1] not in owner:
+                owner[owner.index(-1)] = r[1]
+        zero = np.zeros(3)
+        for j in owner:
+            for q in range(self.p_max):
+                if j < 0 or q >= len(self.pieces[j]):
+                    out.append(None)
+                    continue
+                _, _, d, lam, mu = chosen[j]
+                piece = self.pieces[j][q]
+                vel = world.velocities[j] if self.cfg.prediction == "constant_velocity" else zero
+                out.append((piece, world.poses[j], vel, d[:, q],
+                            [lam[p][q] for p in range(len(lam))],
+                            [mu[p][q] for p in range(len(mu))], (j, q)))
+        for w, piece in enumerate(self.walls):
+            res = [dual_distance(own, world.poses[i], piece, zero) for own in self.pieces[i]]
+            h0 = np.array([r[0] for r in res])
+            out.append(None if h0.min() > r_sen else
+                       (piece, zero, zero, h0, [r[1] for r in res], [r[2] for r in res],
+                        ("wall", w)))
+        return out
+
+    # --- one robot -------------------------------------------------------------------------
+    def _solve(self, world: World, i: int, cache: dict) -> tuple[np.ndarray, dict]:
+        cfg, prob = self.cfg, self.problems[i]
+        n, nc, mm = prob.n, prob.nc, prob.m_max
+        pose, target = world.poses[i], world.targets[i].copy()
+        target[2] = pose[2] + float(wrap_angle(target[2] - pose[2]))
+        par = np.zeros(prob.np_)
+        par[:10] = [*pose, *target, *self.u_prev[i], self.dt]
+        lbx, ubx = prob.lbx.copy(), prob.ubx.copy()
+        vm, om = float(world.v_max[i]), float(world.omega_max[i])
+        lbx[:3 * n] = np.tile([-vm, -vm, -om], n)
+        ubx[:3 * n] = np.tile([vm, vm, om], n)
+        lbg, ubg = prob.lbg.copy(), prob.ubg.copy()
+        ubg[:n] = vm * vm
+        warm = self.warm[i]
+        if warm is not None:
+            x0 = warm["x"][prob.shift_z]
+            lam_x, lam_g = warm["lam_x"][prob.shift_z], warm["lam_g"][prob.shift_g]
+            if prob.x_at is not None:  # states rolled out from the pose: dynamics rows hold
+                x0[prob.x_at:prob.x_at + 3 * n] = (
+                    pose + self.dt * np.cumsum(x0[:3 * n].reshape(n, 3), axis=0)).ravel()
+        else:
+            x0, lam_x, lam_g = np.zeros(prob.nz), np.zeros(prob.nz), np.zeros(prob.ng)
+            x0[prob.w_at:prob.w_at + nc] = 1.0
+            if prob.x_at is not None:
+                x0[prob.x_at:prob.x_at + 3 * n] = np.tile(pose, n)
+        slots = self._slots(world, i, cache)
+        owners = []
+        predicted = cfg.dual_init == "predicted"
+        if prob.x_at is None:  # x_1..x_n of the initial guess
+            path = pose + self.dt * np.cumsum(x0[:3 * n].reshape(n, 3), axis=0)
+        else:
+            path = x0[prob.x_at:prob.x_at + 3 * n].reshape(n, 3)
+        w_lo, w_hi = np.zeros(nc), np.full(nc, np.inf)  # omega_k keeping the guess feasible
+        for s, slot in enumerate(slots):
+            owners.append(None if slot is None else slot[-1])
+            if slot is None:  # fixed at zero, free rows: no multipliers
+                lam_g[prob.slot_g[s]], lam_x[prob.slot_z[s]] = 0.0, 0.0
+                continue
+            piece, opose, ovel, h0, lam0, mu0, key = slot
+            b0 = prob.slot_p0 + s * prob.slot_np
+            gm = np.zeros((mm, 2))
+            gv = np.ones(mm)
+            gm[:piece.m], gv[:piece.m] = piece.A, piece.b
+            par[b0:b0 + prob.slot_np] = np.concatenate([gm.ravel(), gv, opose, ovel, h0])
+            fresh = warm is None or warm["owners"][s] != key
+            for p in range(prob.npc):
+                for k in range(1, nc + 1):
+                    ls, ms = prob.dual_index[s, p, k]
+                    ubx[ls] = np.inf
+                    ubx[ms.start:ms.start + piece.m] = np.inf
+                    r = prob.row_index[s, p, k]
+                    lbg[r:r + 4], ubg[r:r + 4] = [0, 0, 0, -np.inf], [np.inf, 0, 0, 1]
+                    if fresh:
+                        lam_x[ls], lam_x[ms], lam_g[r:r + 4] = 0.0, 0.0, 0.0
+                    if predicted:  # the distance duals at the guess's step-k poses
+                        d, lam, mu = dual_distance(self.pieces[i][p], path[k - 1], piece,
+                                                   opose + k * self.dt * ovel)
+                        gap, base = d - cfg.margin, cfg.gamma ** k * (h0[p] - cfg.margin)
+                        if base > 0:
+                            w_hi[k - 1] = min(w_hi[k - 1], max(gap, 0.0) / base)
+                        elif base < 0 and gap < 0:
+                            w_lo[k - 1] = max(w_lo[k - 1], gap / base)
+                    elif fresh:  # the duals of the current distance
+                        lam, mu = lam0[p], mu0[p]
+                    else:
+                        continue
+                    x0[ls], x0[ms] = lam, 0.0
+                    x0[ms.start:ms.start + piece.m] = mu
+        if predicted:
+            x0[prob.w_at:prob.w_at + nc] = np.where(w_lo <= w_hi, np.clip(1.0, w_lo, w_hi), w_hi)
+        x0 = np.clip(x0, lbx, ubx)
+        self.last_args = {"x0": x0, "p": par, "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
+        t0, c0 = time.perf_counter(), time.process_time()
+        attempts = ["warm", "cold"] if warm is not None and "warm" in prob.solvers else ["cold"]
+        iters = 0
+        for kind in attempts:
+            extra = {"lam_x0": lam_x, "lam_g0": lam_g} if kind == "warm" else {}
+            ok, status, n_it, sol = _run(prob.solvers[kind], dict(self.last_args, **extra))
+            iters += n_it
+            if ok:
+                break
+        solve_s, cpu_s = time.perf_counter() - t0, time.process_time() - c0
+        self.solve_s.append(solve_s)
+        call = {"robot": i, "status": _status(ok, status), "return_status": status,
+                "success": ok, "build_s": self.pending_build[i], "solve_s": solve_s,
+                "cpu_s": cpu_s, "iterations": iters,
+                "attempts": attempts[:attempts.index(kind) + 1],
+                "slots": sum(o is not None for o in owners), "slack": 0.0}
+        self.pending_build[i] = 0.0
+        if not ok:
+            self.warm[i] = None
+            self.slot_owner[i] = [-1] * self.k_slots
+            return np.zeros(3), call
+        z = np.asarray(sol["x"]).ravel()
+        if any(o is not None for o in owners):  # how far the decay condition was relaxed
+            call["slack"] = float(max(0.0, 1.0 - z[prob.w_at:prob.w_at + nc].min()))
+        self.warm[i] = {"x": z, "lam_x": np.asarray(sol["lam_x"]).ravel(),
+                        "lam_g": np.asarray(sol["lam_g"]).ravel(), "owners": owners}
+        return z[:3].copy(), call
+
+    def command(self, world: World, t: float) -> Command:
+        if getattr(world, "dt", None):  # the simulation's control period
+            self.dt = float(world.dt)
+        elif self.t_prev is not None and t - self.t_prev > 1e-12:
+            self.dt = t - self.t_prev  # else revealed by the call times
+        self.t_prev = t
+        info = StepInfo()
+        out = np.zeros((world.n, 3))
+        cache: dict = {}
+        for i in range(world.n):
+            out[i], call = self._solve(world, i, cache)
+            info.solver_calls.append(call)
+            info.fallbacks += not call["success"]
+        self.u_prev = out.copy()
+        return Command(out, info)
