@@ -210,7 +210,8 @@ class VPFMQP(VPFM):
         lower = -0.5 * decay if self.cfg.reciprocal else np.einsum("ij,ij->i", n, v_pk) - decay
         rows = np.column_stack([n, n[:, 1] * r[:, 0] - n[:, 0] * r[:, 1], np.ones(len(d)),
                                 lower])
-        order = np.lexsort((d, i))  # per robot, nearest first
+        order = np.argsort(i + d / (d.max(initial=0.0) + 1.0), kind="stable")  # by robot, nearest
+        # first (d scaled into [0, 1): one argsort instead of a lexsort)
         rows, owner = rows[order], i[order]
         for robot in range(world.n):
             out[robot] = rows[owner == robot][: self.cfg.max_rows]
