@@ -1,6 +1,7 @@
 """Controllers, one module per method, registered by name."""
 
 from coord.controllers import (  # noqa: F401  (each module registers its controller)
+    cbf_mpc,
     dsm,
     polytopic_vo,
     safe_hdsm,

@@ -75,13 +75,14 @@ _WARM_OPTIONS: dict[str, Any] = {
 
 @dataclass(frozen=True)
 class CBFMPCConfig:
-    """CBF-MPC parameters. horizon, cbf_steps and gamma are the paper's; weights, margin,
-    K and the solver settings are our choices (the paper gives no numbers for this use)."""
+    """CBF-MPC parameters. horizon, cbf_steps and gamma are the published method's; weights, margin,
+    K and the solver settings are our choices (none are published for this use)."""
 
-    horizon: int = 11  # N, prediction steps (paper: 11)
-    cbf_steps: int = 6  # N_c, barrier constraints on steps 1..N_c (paper: 6)
-    gamma: float = 0.8  # decay rate of the discrete-time CBF (paper: 0.8)
-    margin: float = 0.05  # d_m [m], safety margin in the barrier
+    horizon: int = 11  # N, prediction steps (published: 11)
+    cbf_steps: int = 6  # N_c, barrier constraints on steps 1..N_c (published: 6)
+    gamma: float = 0.8  # decay rate of the discrete-time CBF (published: 0.8)
+    margin: float = 0.1  # d_m [m], safety margin in the barrier: about one step at the
+    # fastest speed (v_max dt = 1 m/s x 0.1 s), the error of one mispredicted neighbour step
     max_neighbors: int = 6  # K robot slots (nearest first within the sensing radius)
     prediction: Literal["constant_velocity", "static"] = "constant_velocity"  # neighbours'
     # poses over the horizon: at their velocity of the last step, or held at the current pose
@@ -90,7 +91,8 @@ class CBFMPCConfig:
     w_terminal: float = 5.0  # multiplies the tracking weights at k = N
     w_input: float = 0.01  # input regularization (omega as rim speed)
     w_rate: float = 0.1  # input rate regularization, u_{-1} the last command
-    w_relax: float = 1.0  # penalty on (omega_k - 1)^2 of the relaxation variables
+    w_relax: float = 100.0  # penalty on (omega_k - 1)^2 of the relaxation variables (a weak
+    # one lets omega_k -> 0, i.e. h_k >= d_m at once: robots then close gaps in one step)
     w_dual: float = 1e-2  # regularization ||lam||^2 + ||mu||^2 (curvature for IPOPT; any
     # feasible dual pair still bounds the distance from below, so safety is unaffected)
     barrier: bool = True  # False: no barrier constraints (plain tracking MPC)
