@@ -47,20 +47,21 @@ REPULSION = {"none": 0, "regulated": 1, "safety": 2}
 
 
 class Switches(NamedTuple):
-    """Numeric switches of the kernel (see the controllers' config dataclasses)."""
+    """Numeric switches of the kernel; the defaults are VPFM as the paper writes it, and each
+    method's config states only where it differs."""
 
-    modulation: bool          # modulate the attraction (2)-(8)
-    repulsion: int            # REPULSION: none, VPFM's regulated (10)-(12), Safe-HDSM's safety
-    distance: int             # DISTANCE: buffered (9) or plain d + 1
-    c_n: float
-    c_e: float
-    beta: float
-    no_tail_effect: bool      # lambda_n = 1 where the point moves away from the neighbour
-    modulation_cutoff: float  # modulate only from rows with Gamma < cutoff (inf: all)
-    radial_basis: bool        # tangent of E from the radial direction x - x_k,ref
-    neighbor_velocity: int    # NEIGHBOR_VELOCITY
-    combine: int              # COMBINE
-    repulsion_from: int       # REPULSION_FROM
+    modulation: bool = True   # modulate the attraction (2)-(8)
+    repulsion: int = 1        # REPULSION: none, VPFM's regulated (10)-(12), Safe-HDSM's safety
+    distance: int = 0         # DISTANCE: buffered (9) or plain d + 1
+    c_n: float = 1.0
+    c_e: float = 1.0
+    beta: float = 0.01
+    no_tail_effect: bool = False   # lambda_n = 1 where the point moves away from the neighbour
+    modulation_cutoff: float = np.inf  # modulate only from rows with Gamma < cutoff
+    radial_basis: bool = False     # tangent of E from the radial direction x - x_k,ref
+    neighbor_velocity: int = 0     # NEIGHBOR_VELOCITY
+    combine: int = 0               # COMBINE
+    repulsion_from: int = 0        # REPULSION_FROM
     saturate_attraction: bool = False  # clip f(x) (1) to the robot's v_max before modulation
     gamma_crit_lo: float = 1.1  # Safe-HDSM critical Gamma near the goal
     gamma_crit_hi: float = 1.3  # ... and far from it

@@ -20,7 +20,6 @@ from coord.ds_kernel import (
     DISTANCE,
     NEIGHBOR_VELOCITY,
     REPULSION,
-    REPULSION_FROM,
     Switches,
 )
 
@@ -45,11 +44,10 @@ class DSMConfig:
             yield "beta", f"must be positive, got {self.beta}"
 
     def switches(self, repulsion: str = "none") -> Switches:
-        return Switches(modulation=True, repulsion=REPULSION[repulsion],
-                        distance=DISTANCE[self.distance], c_n=self.c_n, c_e=self.c_e,
-                        beta=self.beta, no_tail_effect=False, modulation_cutoff=float("inf"),
-                        radial_basis=False, neighbor_velocity=NEIGHBOR_VELOCITY[self.neighbor_velocity],
-                        combine=COMBINE[self.combine], repulsion_from=REPULSION_FROM["largest"],
+        return Switches(repulsion=REPULSION[repulsion], distance=DISTANCE[self.distance],
+                        c_n=self.c_n, c_e=self.c_e, beta=self.beta,
+                        neighbor_velocity=NEIGHBOR_VELOCITY[self.neighbor_velocity],
+                        combine=COMBINE[self.combine],
                         saturate_attraction=self.saturate_attraction)
 
 

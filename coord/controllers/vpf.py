@@ -12,14 +12,7 @@ from typing import Literal
 
 from coord.controllers.base import register
 from coord.controllers.ds import DSController
-from coord.ds_kernel import (
-    COMBINE,
-    DISTANCE,
-    NEIGHBOR_VELOCITY,
-    REPULSION,
-    REPULSION_FROM,
-    Switches,
-)
+from coord.ds_kernel import REPULSION_FROM, Switches
 
 
 @dataclass(frozen=True)
@@ -32,10 +25,7 @@ class VPFConfig:
             yield "beta", f"must be positive, got {self.beta}"
 
     def switches(self) -> Switches:
-        return Switches(modulation=False, repulsion=REPULSION["regulated"],
-                        distance=DISTANCE["buffer"], c_n=1.0, c_e=1.0, beta=self.beta,
-                        no_tail_effect=False, modulation_cutoff=float("inf"), radial_basis=False,
-                        neighbor_velocity=NEIGHBOR_VELOCITY["full"], combine=COMBINE["linear"],
+        return Switches(modulation=False, beta=self.beta,
                         repulsion_from=REPULSION_FROM[self.repulsion_from])
 
 

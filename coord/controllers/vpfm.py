@@ -18,7 +18,6 @@ from coord.controllers.base import register
 from coord.controllers.ds import DSController
 from coord.ds_kernel import (
     COMBINE,
-    DISTANCE,
     NEIGHBOR_VELOCITY,
     REPULSION,
     REPULSION_FROM,
@@ -55,11 +54,10 @@ class VPFMConfig:
             yield "modulation_cutoff", f"must exceed 1, got {self.modulation_cutoff}"
 
     def switches(self) -> Switches:
-        """The kernel switches for these settings: modulation and repulsion both on."""
+        """The kernel switches for these settings (modulation and repulsion on)."""
         return Switches(
-            modulation=True, repulsion=REPULSION["regulated" if self.repulsion else "none"],
-            distance=DISTANCE["buffer"], c_n=self.c_n, c_e=self.c_e,
-            beta=self.beta, no_tail_effect=self.no_tail_effect,
+            repulsion=REPULSION["regulated" if self.repulsion else "none"],
+            c_n=self.c_n, c_e=self.c_e, beta=self.beta, no_tail_effect=self.no_tail_effect,
             modulation_cutoff=np.inf if self.modulation_cutoff is None else self.modulation_cutoff,
             radial_basis=self.radial_basis,
             neighbor_velocity=NEIGHBOR_VELOCITY[self.neighbor_velocity],
