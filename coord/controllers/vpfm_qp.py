@@ -213,6 +213,6 @@ class VPFMQP(VPFM):
         order = np.argsort(i + d / (d.max(initial=0.0) + 1.0), kind="stable")  # by robot, nearest
         # first (d scaled into [0, 1): one argsort instead of a lexsort)
         rows, owner = rows[order], i[order]
-        for robot in range(world.n):
-            out[robot] = rows[owner == robot][: self.cfg.max_rows]
-        return out
+        bounds = np.searchsorted(owner, np.arange(world.n + 1))
+        return [rows[bounds[r]:min(bounds[r + 1], bounds[r] + self.cfg.max_rows)]
+                for r in range(world.n)]
