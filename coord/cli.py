@@ -170,6 +170,15 @@ def _cmd_table(a: argparse.Namespace) -> int:
     return 0
 
 
+def _print_rows(rows: list[dict], as_json: bool, fmt) -> None:
+    """One JSON object per row and line, or the formatted text table."""
+    if as_json:
+        for row in rows:
+            print(json.dumps(row))
+    else:
+        print(fmt(rows))
+
+
 def _cmd_bench(a: argparse.Namespace) -> int:
     from coord import bench
     from coord.controllers import base
@@ -177,12 +186,7 @@ def _cmd_bench(a: argparse.Namespace) -> int:
     methods = a.method or ["vpfm"]
     for m in methods:
         base.config_class(m)
-    rows = bench.run(methods, a.steps)
-    if a.json:
-        for row in rows:
-            print(json.dumps(row))
-    else:
-        print(bench.format_rows(rows))
+    _print_rows(bench.run(methods, a.steps), a.json, bench.format_rows)
     return 0
 
 
@@ -196,12 +200,8 @@ def _cmd_profile(a: argparse.Namespace) -> int:
                              f"{', '.join(solvers.available())})", field="--backend")
     if a.steps < 1:
         raise CoordError(f"--steps must be at least 1, got {a.steps}")
-    rows = solver_profile.profile(a.backend, steps=a.steps)
-    if a.json:
-        for row in rows:
-            print(json.dumps(row))
-    else:
-        print(solver_profile.format_rows(rows))
+    _print_rows(solver_profile.profile(a.backend, steps=a.steps), a.json,
+                solver_profile.format_rows)
     return 0
 
 

@@ -27,7 +27,6 @@ class Proximity:
     distance: np.ndarray   # (R,) d_k(x), shortest distance to R_k's boundary
     closest: np.ndarray    # (R, 2) x_k,min
     normal: np.ndarray     # (R, 2) n_k(x), unit, from x_k,min toward x (outward)
-    sensed: np.ndarray     # (N,) robot senses at least one neighbour
 
 
 def sense(world: World) -> Proximity:
@@ -36,9 +35,9 @@ def sense(world: World) -> Proximity:
     reach = float(world.sensing_radius.max() + 2 * world.shapes.circumradius.max())
     pi, pk = candidate_pairs(world.poses[:, :2], reach)
     ea, eb = world.shapes.world_edges(world.poses)
-    point, robot, nbr, dist, closest, normal, sensed = _rows(
+    point, robot, nbr, dist, closest, normal = _rows(
         pts, world.control_start, pi, pk, ea, eb, world.sensing_radius)
-    return Proximity(pts, point, robot, nbr, dist, closest, normal, sensed)
+    return Proximity(pts, point, robot, nbr, dist, closest, normal)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -52,7 +51,6 @@ def _rows(pts, cstart, pi, pk, ea, eb, r_sen):  # pragma: no cover
     dist = np.empty(n_rows)
     closest = np.empty((n_rows, 2))
     normal = np.empty((n_rows, 2))
-    sensed = np.zeros(len(r_sen), np.bool_)
     r = 0
     for q in range(len(pi)):
         i, k = pi[q], pk[q]
@@ -66,10 +64,8 @@ def _rows(pts, cstart, pi, pk, ea, eb, r_sen):  # pragma: no cover
             dmin = min(dmin, d)
             r += 1
         if dmin > r_sen[i]:
-            r = r0
-        else:
-            sensed[i] = True
-    return (point[:r], robot[:r], nbr[:r], dist[:r], closest[:r], normal[:r], sensed)
+            r = r0  # not sensed: drop the pair's rows
+    return point[:r], robot[:r], nbr[:r], dist[:r], closest[:r], normal[:r]
 
 
 def point_pairs(prox: Proximity) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,

@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import io
 import time
+from collections import OrderedDict
 from collections.abc import Iterator
 from typing import Any
 
@@ -108,6 +109,27 @@ def finish(
         backend=backend,
         info=info,
     )
+
+
+class LRUCache(OrderedDict):
+    """Native solvers kept by problem shape: `get` marks a hit as most recent, `put` drops
+    the least recently used beyond `size`."""
+
+    def __init__(self, size: int) -> None:
+        super().__init__()
+        self.size = size
+
+    def get(self, key: Any, default: Any = None) -> Any:
+        if key not in self:
+            return default
+        self.move_to_end(key)
+        return self[key]
+
+    def put(self, key: Any, value: Any) -> None:
+        self[key] = value
+        self.move_to_end(key)
+        while len(self) > self.size:
+            self.popitem(last=False)
 
 
 def clock() -> float:

@@ -34,12 +34,11 @@ Status mapping (``stats()["return_status"]``):
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from typing import Any
 
 import numpy as np
 
-from solvers._common import clock, finish, quiet_stdout
+from solvers._common import LRUCache, clock, finish, quiet_stdout
 from solvers.base import QP, Settings, Solution, SolverBase, Status
 from solvers.kkt import kkt_ok
 
@@ -119,8 +118,7 @@ class CasadiSolver(SolverBase):
         self.name = f"casadi-{plugin}"
         self._opts = plugin_options(plugin, self.settings)
         self._tol = max(100.0 * max(self.settings.eps_abs, self.settings.eps_rel), 1e-6)
-        self._cache: OrderedDict[tuple[int, int], dict[str, Any]] = OrderedDict()
-        self._cache_size = cache_size
+        self._cache = LRUCache(cache_size)
 
     def _entry(self, n: int, m: int) -> dict[str, Any]:
         import casadi as ca
@@ -132,9 +130,7 @@ class CasadiSolver(SolverBase):
         zx, za = ca.DM.zeros(n, 1), ca.DM.zeros(m, 1)
         entry = {"fn": fn, "x0": zx, "lam0": za, "zx": zx, "za": za,
                  "lbx": ca.DM(np.full(n, -np.inf)), "ubx": ca.DM(np.full(n, np.inf))}
-        self._cache[(n, m)] = entry
-        while len(self._cache) > self._cache_size:
-            self._cache.popitem(last=False)
+        self._cache.put((n, m), entry)
         return entry
 
     def solve(self, qp: QP) -> Solution:
@@ -150,8 +146,6 @@ class CasadiSolver(SolverBase):
             entry = self._entry(n, m)
             build = clock() - t0
             t0 = clock()
-        else:
-            self._cache.move_to_end((n, m))
         A = qp.A if m else np.zeros((0, n))
         lo = qp.l if m else np.zeros(0)
         up = qp.u if m else np.zeros(0)

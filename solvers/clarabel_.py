@@ -28,6 +28,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from solvers._common import (
+    LRUCache,
     block_diag_csc,
     clock,
     dense_csc,
@@ -159,7 +160,7 @@ class ClarabelSolver(SolverBase):
         super().__init__(settings)
         import clarabel  # noqa: F401  (fail early if missing)
 
-        self._cache: OrderedDict[tuple, Any] = OrderedDict()
+        self._cache = LRUCache(cache_size)
         self._cache_size = cache_size
         self._native_settings = clarabel_settings(self.settings)
         self._tri: dict[int, tuple[np.ndarray, np.ndarray]] = {}
@@ -199,13 +200,10 @@ class ClarabelSolver(SolverBase):
                     P, np.concatenate([qp.q for qp in qps]), A,
                     np.concatenate([bc for _, bc in mats]), layout.cones() * len(qps),
                     self._native_settings)
-                self._cache[key] = solver
-                while len(self._cache) > self._cache_size:
-                    self._cache.popitem(last=False)
+                self._cache.put(key, solver)
                 build = clock() - t0
                 t0 = clock()
             else:
-                self._cache.move_to_end(key)
                 rows, cols = self._triangle(qps[0].n)
                 kw: dict[str, Any] = {"P": np.concatenate([qp.P[rows, cols] for qp in qps]),
                                       "q": np.concatenate([qp.q for qp in qps])}

@@ -21,12 +21,11 @@ infeasible_or_unbounded -> OTHER; ``cvxpy.error.SolverError`` -> NUMERICAL_ERROR
 from __future__ import annotations
 
 import warnings
-from collections import OrderedDict
 from typing import Any
 
 import numpy as np
 
-from solvers._common import clock, finish, quiet_stdout
+from solvers._common import LRUCache, clock, finish, quiet_stdout
 from solvers.base import QP, Settings, Solution, SolverBase, Status
 
 _STATUS = {
@@ -117,8 +116,7 @@ class CvxpySolver(SolverBase):
             raise ValueError(f"cvxpy back-end supports CLARABEL and OSQP, got {solver!r}")
         self.name = f"cvxpy-{self.solver.lower()}"
         self._opts = solver_options(self.solver, self.settings)
-        self._cache: OrderedDict[tuple, _Model] = OrderedDict()
-        self._cache_size = cache_size
+        self._cache = LRUCache(cache_size)
 
     def solve(self, qp: QP) -> Solution:
         if qp.cones and self.solver == "OSQP":
@@ -145,13 +143,10 @@ class CvxpySolver(SolverBase):
             model = _Model(qp, eq, up_i, lo_i)
             model.load(qp, L)
             model.problem.get_problem_data(self.solver)  # DPP compilation, cached by cvxpy
-            self._cache[key] = model
-            while len(self._cache) > self._cache_size:
-                self._cache.popitem(last=False)
+            self._cache.put(key, model)
             build = clock() - t0
             t0 = clock()
         else:
-            self._cache.move_to_end(key)
             model.load(qp, L)
         return self._run(qp, model, hit, build, t0)
 

@@ -28,13 +28,13 @@ INVALID_PROBLEM; other exceptions -> NUMERICAL_ERROR; UNSOLVED / SIGINT -> OTHER
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
 
 from solvers._common import (
+    LRUCache,
     block_diag_csc,
     clock,
     dense_csc,
@@ -125,8 +125,7 @@ class OsqpSolver(SolverBase):
         super().__init__(settings)
         import osqp
 
-        self._cache: OrderedDict[tuple, Any] = OrderedDict()
-        self._cache_size = cache_size
+        self._cache = LRUCache(cache_size)
         self._status_names = {getattr(osqp.SolverStatus, k): k for k in _STATUS}
         self._tri: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
@@ -161,17 +160,14 @@ class OsqpSolver(SolverBase):
                                         for qp in qps])
                     solver = osqp.OSQP()
                     solver.setup(P, q, A, lo, up, **osqp_options(self.settings))
-                    self._cache[key] = solver
-                    while len(self._cache) > self._cache_size:
-                        self._cache.popitem(last=False)
+                    self._cache.put(key, solver)
                     build = clock() - t0
                     t0 = clock()
                     res = _solve_public(solver)
                 elif hasattr(getattr(solver, "_solver", None), "update_data_vec"):
-                    self._cache.move_to_end(key)  # OSQP 1.x: the wrapper's pybind core
+                    # OSQP 1.x: the wrapper's pybind core
                     res = _update_solve_core(solver._solver, q, lo, up, Px, Ax)
                 else:
-                    self._cache.move_to_end(key)
                     solver.update(q=q, l=lo, u=up, Px=Px, Ax=Ax)
                     res = _solve_public(solver)
         except Exception:
