@@ -26,6 +26,14 @@ from solvers.registry import (
     make_solver,
     register,
 )
+from solvers.transform import (
+    diagonal,
+    restore_solution,
+    restore_x,
+    transform_arrays,
+    transform_qp,
+    whitening,
+)
 
 __all__ = [
     "QP",
@@ -41,11 +49,17 @@ __all__ = [
     "available",
     "circumscribed_gap",
     "circumscribed_kgon_rows",
+    "diagonal",
     "inscribed_kgon_rows",
     "kkt_residuals",
     "make_solver",
     "objective",
     "register",
     "replace_cones",
+    "restore_solution",
+    "restore_x",
     "summarize",
+    "transform_arrays",
+    "transform_qp",
+    "whitening",
 ]

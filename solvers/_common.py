@@ -7,17 +7,15 @@ of P, every entry of A). Explicit zeros stay structural, so a coefficient passin
 
 from __future__ import annotations
 
-import contextlib
 import io
+import sys
 import time
 from collections import OrderedDict
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 
 from solvers.base import QP, Solution, Status
-from solvers.kkt import objective
 
 
 class _NullWriter(io.TextIOBase):
@@ -27,18 +25,30 @@ class _NullWriter(io.TextIOBase):
         return len(s)
 
 
-@contextlib.contextmanager
-def quiet_stdout(enabled: bool = True) -> Iterator[None]:
+_NULL = _NullWriter()
+
+
+class quiet_stdout:  # used like a function: ``with quiet_stdout(...):``
     """Drop Python-level stdout inside the block (osqp / casadi print through ``sys.stdout``).
 
-    The redirect swaps ``sys.stdout`` for the duration of the block, so output of other
-    threads in that window is dropped too.
+    The block swaps ``sys.stdout`` for a null writer, so output of other threads in that
+    window is dropped too. A plain class: ~0.3 us per block, where
+    ``contextlib.redirect_stdout`` under ``@contextmanager`` cost ~5 us per solver call.
     """
-    if not enabled:
-        yield
-        return
-    with contextlib.redirect_stdout(_NullWriter()):
-        yield
+
+    __slots__ = ("enabled", "saved")
+
+    def __init__(self, enabled: bool = True) -> None:
+        self.enabled = enabled
+        self.saved: Any = None
+
+    def __enter__(self) -> None:
+        if self.enabled:
+            self.saved, sys.stdout = sys.stdout, _NULL
+
+    def __exit__(self, *exc: object) -> None:
+        if self.enabled:
+            sys.stdout = self.saved
 
 
 def upper_pattern(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -93,7 +103,7 @@ def finish(
     if status.ok:
         xa = np.array(x, dtype=float).reshape(qp.n)
         ya = None if y is None else np.array(y, dtype=float).reshape(qp.m)
-        obj: float | None = objective(qp, xa)
+        obj: float | None = float(xa @ (0.5 * (qp.P @ xa) + qp.q))  # objective(qp, xa)
     else:
         if x is not None:
             info["iterate"] = np.array(x, dtype=float).reshape(-1)

@@ -88,8 +88,8 @@ class _Native(NamedTuple):
 def structure_key(qp: QP) -> tuple:
     """Cheap key of what fixes Clarabel's cones: n, per-row kind codes, cone rows."""
     if qp.m:
-        code = (qp.l == qp.u) + 2 * np.isfinite(qp.u) + 4 * np.isfinite(qp.l)
-        rows = code.astype(np.uint8).tobytes()
+        rows = (qp.l == qp.u).tobytes() + np.isfinite(qp.u).tobytes() + \
+            np.isfinite(qp.l).tobytes()
     else:
         rows = b""
     return (qp.n, rows, tuple(c.rows for c in qp.cones))
@@ -110,7 +110,9 @@ class _Layout:
         self.lo = np.flatnonzero(neq & np.isfinite(lo))
         self.sel = np.concatenate([self.eq, self.up, self.lo])
         self.sign = np.concatenate([np.ones(self.eq.size + self.up.size), -np.ones(self.lo.size)])
-        self.use_u = self.sign > 0  # b = u for equality / upper rows, -l for lower rows
+        # b = u for equality / upper rows, -l for lower rows: indices into [u, l]
+        self.b_at = np.where(self.sign > 0, self.sel, self.sel + m)
+        self.sign_col = self.sign[:, None]
         self.cone_rows = tuple(c.rows for c in qp.cones)
         self.n_lin = self.sel.size
         self.n_rows = self.n_lin + sum(len(r) + 1 for r in self.cone_rows)
@@ -123,12 +125,16 @@ class _Layout:
             r += len(rows) + 1
 
     def matrices(self, qp: QP) -> tuple[np.ndarray, np.ndarray]:
-        """Dense ``A_c`` and ``b_c``."""
-        Ac = self.template.copy()
+        """Dense ``A_c`` (Fortran order: its CSC data is ``A_c.ravel("F")``, a view) and
+        ``b_c``; fresh arrays."""
+        nl = self.n_lin
+        Ac = np.empty(self.template.shape, order="F")
         bc = np.zeros(self.n_rows)
-        if self.n_lin:
-            Ac[: self.n_lin] = self.sign[:, None] * qp.A[self.sel]
-            bc[: self.n_lin] = np.where(self.use_u, qp.u[self.sel], -qp.l[self.sel])
+        if nl:
+            np.multiply(self.sign_col, qp.A[self.sel], out=Ac[:nl])
+            np.multiply(self.sign, np.concatenate((qp.u, qp.l))[self.b_at], out=bc[:nl])
+        if nl < self.n_rows:
+            Ac[nl:] = self.template[nl:]
         for at, c in zip(self.bound_at, qp.cones):
             bc[at] = c.bound
         return Ac, bc
@@ -176,6 +182,18 @@ class ClarabelSolver(SolverBase):
                 self._layouts.popitem(last=False)
         return layout
 
+    def _settings_for(self, k: int) -> Any:
+        """Native settings for a block of ``k`` problems: the duality gap tolerances divided
+        by ``k``, since the block's gap is the sum of its problems' gaps (with the single
+        problem's tolerances one robot could take the whole budget: x off by 9e-4 instead of
+        3e-5 on the controller QPs)."""
+        if k == 1:
+            return self._native_settings
+        cs = clarabel_settings(self.settings)
+        cs.tol_gap_abs /= k
+        cs.tol_gap_rel /= k
+        return cs
+
     def _triangle(self, n: int) -> tuple[np.ndarray, np.ndarray]:
         """Row/column indices of the dense upper-triangular CSC data of an (n, n) P."""
         if n not in self._tri:
@@ -199,10 +217,18 @@ class ClarabelSolver(SolverBase):
                 solver = clarabel.DefaultSolver(
                     P, np.concatenate([qp.q for qp in qps]), A,
                     np.concatenate([bc for _, bc in mats]), layout.cones() * len(qps),
-                    self._native_settings)
+                    self._settings_for(len(qps)))
                 self._cache.put(key, solver)
                 build = clock() - t0
                 t0 = clock()
+            elif len(qps) == 1:  # no concatenations
+                rows, cols = self._triangle(qps[0].n)
+                Ac, bc = mats[0]
+                if layout.n_rows:
+                    solver.update(P=qps[0].P[rows, cols], q=qps[0].q, A=Ac.ravel(order="F"),
+                                  b=bc)
+                else:
+                    solver.update(P=qps[0].P[rows, cols], q=qps[0].q)
             else:
                 rows, cols = self._triangle(qps[0].n)
                 kw: dict[str, Any] = {"P": np.concatenate([qp.P[rows, cols] for qp in qps]),

@@ -59,6 +59,16 @@ _STATUS = {
 }
 
 
+CHECK_TERMINATION = 10
+"""Iterations between termination checks (OSQP's default 25): on the controller QPs the
+median drops from 100 to 80-90 iterations at 1e-3; a check costs about one iteration."""
+
+POLISH_RETRIES = 2
+"""When a requested polish fails (OSQP guessed the active set wrong, e.g. one of four rows
+at a vertex missed at 1e-3), ADMM continues from its iterate with ``eps / 10`` and polishes
+again, up to this many times; then the unpolished solution is returned."""
+
+
 def osqp_options(s: Settings) -> dict[str, Any]:
     """Translate ``Settings`` to OSQP 1.x setup keywords."""
     return {
@@ -69,6 +79,7 @@ def osqp_options(s: Settings) -> dict[str, Any]:
         "warm_starting": bool(s.warm_start),
         "polishing": bool(s.polish),
         "verbose": bool(s.verbose),
+        "check_termination": CHECK_TERMINATION,
     }
 
 
@@ -105,6 +116,8 @@ def _update_solve_core(core: Any, q: np.ndarray, lo: np.ndarray, up: np.ndarray,
                    i.status_polish)
 
 
+_POLISH_FAILED = -1  # info.status_polish: 1 done, 0 not performed, -1 unsuccessful
+
 _NONCVX_ERROR = 4  # osqp.ext_builtin.osqp_error_type.OSQP_NONCVX_ERROR in OSQP 1.x
 
 
@@ -127,6 +140,7 @@ class OsqpSolver(SolverBase):
 
         self._cache = LRUCache(cache_size)
         self._status_names = {getattr(osqp.SolverStatus, k): k for k in _STATUS}
+        self._ok_vals = {getattr(osqp.SolverStatus, k) for k, v in _STATUS.items() if v.ok}
         self._tri: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def _data(self, qp: QP) -> tuple[np.ndarray, ...]:
@@ -170,10 +184,35 @@ class OsqpSolver(SolverBase):
                 else:
                     solver.update(q=q, l=lo, u=up, Px=Px, Ax=Ax)
                     res = _solve_public(solver)
+            if self.settings.polish and res.status_polish == _POLISH_FAILED and \
+                    res.status_val in self._ok_vals:
+                with quiet_stdout(not self.settings.verbose):
+                    res = self._repolish(solver, res)
         except Exception:
             self._cache.pop(key, None)
             raise
         return res, hit, build, clock() - t0
+
+    def _repolish(self, solver: Any, res: _Result) -> _Result:
+        """Continue ADMM from ``res`` at ``eps / 10`` per retry until a polish succeeds
+        (``POLISH_RETRIES``); iterations add up. Settings are restored afterwards."""
+        s, iters = self.settings, res.iterations
+        try:
+            for k in range(1, POLISH_RETRIES + 1):
+                solver.update_settings(eps_abs=s.eps_abs * 10.0 ** -k,
+                                       eps_rel=s.eps_rel * 10.0 ** -k, warm_starting=True)
+                solver.warm_start(x=res.x, y=res.y)
+                new = _solve_public(solver)
+                iters += new.iterations
+                if new.status_val not in self._ok_vals:
+                    break
+                res = new
+                if res.status_polish != _POLISH_FAILED:
+                    break
+        finally:
+            solver.update_settings(eps_abs=s.eps_abs, eps_rel=s.eps_rel,
+                                   warm_starting=bool(s.warm_start))
+        return res._replace(iterations=iters)
 
     def _status(self, key: tuple, res: _Result) -> Status:
         status = _STATUS.get(self._status_names.get(res.status_val, ""), Status.OTHER)

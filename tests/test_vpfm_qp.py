@@ -129,3 +129,48 @@ def test_config_errors_name_the_key():
         make_controller("vpfm_qp", {"solver": "osqp", "cone": "soc"})
     with pytest.raises(CoordError, match="alpha"):
         make_controller("vpfm_qp", {"alpha": 0.0})
+
+
+PLAIN = {"scale_slack": False, "whiten": False, "prune_rows": False}
+
+
+@pytest.mark.parametrize("solver,profile,opts", [
+    ("clarabel", "default", {}), ("osqp", "default", {}), ("osqp", "realtime", {}),
+    ("osqp", "default", {"whiten_cond": 0.0}), ("clarabel", "default", {"prune_rows": False})])
+def test_variable_maps_and_pruned_rows_leave_the_commands_unchanged(solver, profile, opts):
+    """The slack as rho_1 s, whitened Hessians and safety rows implied by the speed limits
+    left out: the same QP, so the same commands as the plain QP solved to high accuracy
+    (the plain QP defeats OSQP: ~1900 ADMM iterations, many at max_iter)."""
+    pruned = kept = 0
+    for world in _states("scenarios/dense_hexagons.toml", 0.4, 3, 120, 15):
+        cone = "soc" if solver == "clarabel" else "kgon"  # the form the back-end gets
+        ref = make_controller("vpfm_qp", {**PLAIN, "profile": "high_accuracy", "cone": cone})
+        qp = make_controller("vpfm_qp", {"solver": solver, "profile": profile, **opts})
+        for c in (ref, qp):
+            c.reset(world, np.random.default_rng(0))
+        a, b = ref.command(world, 0.0), qp.command(world, 0.0)
+        assert a.info.fallbacks == 0 and b.info.fallbacks == 0
+        np.testing.assert_allclose(b.velocities, a.velocities, atol=1e-4, rtol=0)
+        prox = sense(world)
+        n_all = sum(len(r) for r in ref.safety_rows(world, prox))
+        n_kept = sum(len(r) for r in qp.safety_rows(world, prox))
+        pruned, kept = pruned + n_all - n_kept, kept + n_kept
+    assert kept > 0 and (pruned > 0 or opts.get("prune_rows") is False)
+
+
+def test_pruned_rows_hold_for_every_command_within_the_limits():
+    world = _states("scenarios/dense_hexagons.toml", 0.4, 3, 60, 60)[-1]
+    full = make_controller("vpfm_qp", {"prune_rows": False})
+    full.reset(world, np.random.default_rng(0))
+    pruned = make_controller("vpfm_qp")
+    pruned.reset(world, np.random.default_rng(0))
+    prox = sense(world)
+    rng = np.random.default_rng(1)
+    for i, (rows, kept) in enumerate(zip(full.safety_rows(world, prox),
+                                         pruned.safety_rows(world, prox))):
+        dropped = rows[~(rows[:, None, :] == kept[None]).all(-1).any(1)] if len(kept) else rows
+        ang = rng.uniform(0, 2 * np.pi, 200)
+        speed = world.v_max[i] * np.sqrt(rng.uniform(0, 1, 200))
+        xi = np.column_stack([speed * np.cos(ang), speed * np.sin(ang),
+                              rng.uniform(-1, 1, 200) * world.omega_max[i], np.zeros(200)])
+        assert (xi @ dropped[:, :4].T >= dropped[:, 4]).all()

@@ -16,6 +16,13 @@ h_{t+1} >= (1 - alpha) h_t to first order. The neighbour's velocity v_k is taken
 for polygons, whose vertices are control points; checked against FCL in the tests), walls'
 from the FCL service. The slack keeps every problem feasible; a robot whose solver fails stops.
 With every constraint off the QP is the paper's least squares and reproduces `vpfm`.
+
+Back-ends get the same QP in better-scaled variables x = T x' (`solvers.transform`; rows,
+duals and the solution are unchanged, x is mapped back): `scale_slack` solves for rho_1 s
+instead of s (the exact penalty rho_1 = 1000 otherwise sets OSQP's cost scaling: ~1900 ADMM
+iterations instead of ~80-100; Clarabel 9.6 -> 9.0), and `whiten` whitens H's (vx, vy, omega)
+block of the robots whose cond(H) exceeds `whiten_cond` (K-gon form only: the cone needs
+(vx, vy) unmixed; OSQP 700-1000 -> ~300 iterations on those).
 """
 
 from __future__ import annotations
@@ -50,7 +57,13 @@ class VPFMQPConfig(VPFMConfig):
     d_safe: float = 0.02  # CBF margin [m]
     slack_linear: float = 1000.0  # rho_1 s: an exact penalty (the weights W have max 1 per robot)
     slack_quadratic: float = 1.0  # rho_2 s^2, for strict convexity
+    scale_slack: bool = True  # the back-end solves for rho_1 s, not s (module docstring)
+    whiten: bool = True  # whiten ill-conditioned H (K-gon form only; module docstring)
+    whiten_cond: float = 100.0  # ... where cond(H) exceeds this
     max_rows: int = 12  # safety rows per robot: its nearest point pairs
+    prune_rows: bool = True  # leave out safety rows implied by the speed limits (the same
+    # feasible set; with both limits on); the robots of a step pad to one row count with
+    # always-true rows 0 >= -1, so back-ends see one problem structure per step
     reciprocal: bool = False  # True: each robot takes half the decay budget, alpha h / (2 dt),
     # and ignores the neighbour's velocity (both sides run the same constraint)
 
@@ -85,6 +98,7 @@ class VPFMQP(VPFM):
         super().start(world)
         if not hasattr(self, "solver"):  # built once per episode, updated every step
             self._cache: dict = {}
+            self.last_map: np.ndarray | None = None
             self.solver = solvers.make_solver(self.cfg.solver, self.cfg.profile)
             self.collisions = (CollisionWorld(world.polygons, walls=world.walls)
                                if self.cfg.safety and world.walls else None)
@@ -110,9 +124,15 @@ class VPFMQP(VPFM):
         a, lo, hi = self.template(world, cone)
         a, lo = a.copy(), lo.copy()
         if self.cfg.safety:
-            for i, rows in enumerate(self.safety_rows(world, prox)):  # template rows 0..k-1
+            safety = self.safety_rows(world, prox)
+            k_max = max(len(rows) for rows in safety)
+            for i, rows in enumerate(safety):  # template rows 0..k-1
                 a[i, :len(rows)] = rows[:, :4]
                 lo[i, :len(rows)] = rows[:, 4]
+                lo[i, len(rows):k_max] = -1.0  # 0 >= -1: one structure for the step's robots
+        self.last_map = self.variable_map(p, cone)
+        if self.last_map is not None:  # x = T x' (solvers.transform): rows, cones unchanged
+            p, q, a = solvers.transform_arrays(self.last_map, p, q, a)
         cones = [(solvers.SOC((0, 1), float(v)),) if cone and self.cfg.speed_limit else ()
                  for v in world.v_max]
         if a.shape[1] == 0:
@@ -123,6 +143,21 @@ class VPFMQP(VPFM):
     @property
     def n_vars(self) -> int:
         return 4 if self.cfg.safety else 3
+
+    def variable_map(self, p: np.ndarray, cone: bool) -> np.ndarray | None:
+        """Per robot ``T`` (N, n, n) of the QPs' variables, x = T x', for the Hessians ``p``
+        (None: the identity): the slack as rho_1 s, whitened ill-conditioned (vx, vy, omega)."""
+        import solvers
+
+        cfg, T = self.cfg, None
+        if cfg.safety and cfg.scale_slack:
+            d = np.ones(self.n_vars)
+            d[3] = 1.0 / cfg.slack_linear
+            T = np.broadcast_to(solvers.diagonal(d), p.shape)
+        if cfg.whiten and not cone:
+            W = solvers.whitening(p, (0, 1, 2), cfg.whiten_cond)  # disjoint from the slack
+            T = W if T is None else W @ T
+        return T
 
     def template(self, world: World, cone: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The constant rows of every robot's QP, (N, m, n) and bounds (N, m): first the
@@ -166,14 +201,17 @@ class VPFMQP(VPFM):
         xi = np.zeros((world.n, 3))
         calls: list[dict[str, Any]] = []
         fallbacks = 0
+        T = self.last_map
         for i, sol in enumerate(solutions):
-            if sol.status.ok:
-                xi[i] = sol.x[:3]
+            x = None if not sol.status.ok else sol.x if T is None else T[i] @ sol.x
+            if x is not None:
+                xi[i] = x[:3]
             else:
                 fallbacks += 1  # the safe command: stop
+            slack = float(x[3]) if x is not None and len(x) > 3 else 0.0
             calls.append({"robot": i, "status": sol.status.name, "build_s": sol.build_time_s,
                           "solve_s": sol.solve_time_s, "iterations": sol.iterations,
-                          "slack": float(sol.x[3]) if sol.status.ok and len(sol.x) > 3 else 0.0})
+                          "slack": slack})
         xi = self.finish(world, limit_speed(xi, world.v_max, world.omega_max))
         return Command(xi, StepInfo(solver_calls=calls, fallbacks=fallbacks))
 
@@ -214,5 +252,13 @@ class VPFMQP(VPFM):
         # first (d scaled into [0, 1): one argsort instead of a lexsort)
         rows, owner = rows[order], i[order]
         bounds = np.searchsorted(owner, np.arange(world.n + 1))
-        return [rows[bounds[r]:min(bounds[r + 1], bounds[r] + self.cfg.max_rows)]
-                for r in range(world.n)]
+        keep = np.arange(len(owner)) - bounds[owner] < self.cfg.max_rows  # the nearest
+        if self.cfg.prune_rows and self.cfg.speed_limit and self.cfg.omega_limit:
+            # a row whose bound is below its smallest value over ||v|| <= v_max (or the
+            # inscribed K-gon), |omega| <= omega_max, s >= 0 holds for every such command
+            worst = -(world.v_max[owner] * np.hypot(rows[:, 0], rows[:, 1])
+                      + world.omega_max[owner] * np.abs(rows[:, 2]))
+            keep &= rows[:, 4] > worst
+        rows, owner = rows[keep], owner[keep]
+        bounds = np.searchsorted(owner, np.arange(world.n + 1))
+        return [rows[bounds[r]:bounds[r + 1]] for r in range(world.n)]
