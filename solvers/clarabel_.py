@@ -162,7 +162,8 @@ class ClarabelSolver(SolverBase):
 
     name = "clarabel"
 
-    def __init__(self, settings: Settings | None = None, cache_size: int = 8) -> None:
+    def __init__(self, settings: Settings | None = None, cache_size: int = 16) -> None:
+        # 16: VPFM-QP with pruned safety rows has up to 13 structures (0-12 rows)
         super().__init__(settings)
         import clarabel  # noqa: F401  (fail early if missing)
 

@@ -1,7 +1,7 @@
 """OSQP back-end ("osqp") through the direct ``osqp.OSQP`` API.
 
 One native solver per problem shape ``(n, m)`` (the pattern is dense, see ``_common``),
-kept in a small per-instance LRU cache (batches: one per ``(n, m, batch size)``). The
+kept in a small per-instance LRU cache; ``solve_batch`` is a loop of ``solve``. The
 first QP of a shape pays ``setup`` (``build_time_s``); later ones call
 ``update(q, l, u, Px, Ax)`` (counted in ``solve_time_s``, ``build_time_s == 0.0``) and
 OSQP warm-starts from the previous solution when ``settings.warm_start`` (the warm start
@@ -17,7 +17,10 @@ a ~180 us call; otherwise the public ``update`` / ``solve``.
 OSQP 1.1.3 prints "Polishing not needed - no active set detected at optimal point" (and
 "ERROR in ..." lines for a non-convex P) through Python's ``sys.stdout`` even with
 ``verbose=False``; unless ``verbose``, setup/update/solve run under ``quiet_stdout``
-(a ``redirect_stdout``, about 1 us).
+(a ``sys.stdout`` swap, about 0.3 us).
+
+Options beyond ``Settings``: ``check_termination = CHECK_TERMINATION`` and, when a requested
+polish fails, up to ``POLISH_RETRIES`` continuations at a 10x tighter tolerance.
 
 Status mapping (``info.status_val``): SOLVED -> SOLVED; SOLVED_INACCURATE ->
 SOLVED_INACCURATE; PRIMAL_INFEASIBLE(_INACCURATE) -> PRIMAL_INFEASIBLE;
@@ -28,19 +31,16 @@ INVALID_PROBLEM; other exceptions -> NUMERICAL_ERROR; UNSOLVED / SIGINT -> OTHER
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
 
 from solvers._common import (
     LRUCache,
-    block_diag_csc,
     clock,
     dense_csc,
     finish,
     quiet_stdout,
-    split_time,
     upper_csc,
     upper_pattern,
 )
@@ -153,25 +153,20 @@ class OsqpSolver(SolverBase):
             return qp.P[rows, cols], qp.q, np.zeros(0), np.zeros(0), np.zeros(0)
         return qp.P[rows, cols], qp.q, qp.A.ravel(order="F"), qp.l, qp.u
 
-    def _native(self, key: tuple, qps: Sequence[QP]) -> tuple[_Result, bool, float, float]:
-        """Set up or update the cached solver ``key`` with ``qps`` stacked block-diagonally
-        and solve; returns ``(result, cache_hit, build_s, solve_s)``."""
+    def _native(self, key: tuple, qp: QP) -> tuple[_Result, bool, float, float]:
+        """Set up or update the cached solver ``key`` with ``qp`` and solve; returns
+        ``(result, cache_hit, build_s, solve_s)``."""
         import osqp
 
         t0 = clock()
-        if len(qps) == 1:
-            Px, q, Ax, lo, up = self._data(qps[0])
-        else:
-            datas = [self._data(qp) for qp in qps]
-            Px, q, Ax, lo, up = (np.concatenate([d[i] for d in datas]) for i in range(5))
+        Px, q, Ax, lo, up = self._data(qp)
         solver = self._cache.get(key)
         hit, build = solver is not None, 0.0
         try:
             with quiet_stdout(not self.settings.verbose):
                 if solver is None:
-                    P = block_diag_csc([upper_csc(qp.P) for qp in qps])
-                    A = block_diag_csc([dense_csc(qp.A if qp.m else np.zeros((0, qp.n)))
-                                        for qp in qps])
+                    P = upper_csc(qp.P)
+                    A = dense_csc(qp.A if qp.m else np.zeros((0, qp.n)))
                     solver = osqp.OSQP()
                     solver.setup(P, q, A, lo, up, **osqp_options(self.settings))
                     self._cache.put(key, solver)
@@ -232,7 +227,7 @@ class OsqpSolver(SolverBase):
         key = (qp.n, qp.m)
         t0 = clock()
         try:
-            res, hit, build, solve = self._native(key, [qp])
+            res, hit, build, solve = self._native(key, qp)
         except Exception as exc:  # noqa: BLE001  any native failure becomes a status
             return finish(qp, self.name, _exception_status(exc), None, None, iterations=None,
                           build_time_s=0.0, solve_time_s=clock() - t0,
@@ -243,42 +238,8 @@ class OsqpSolver(SolverBase):
         return finish(qp, self.name, status, res.x, res.y, iterations=res.iterations,
                       build_time_s=build, solve_time_s=solve, info=info)
 
-    def solve_batch(self, qps: Sequence[QP]) -> list[Solution]:
-        """Problems of one shape are solved as one block-diagonal QP (``bench.run_batch``,
-        shared loaded machine: 1.3-1.8x faster than a loop for 10 controller QPs,
-        1.4-2.7x for 20; equal for 1). Each solution gets ``1/k`` of the
-        batch's build and solve time and ``info["batch_size"] = k``; the iteration count is
-        the joint one. When the joint status is not ok, the group is re-solved one by one
-        so each problem gets its own status. Problems with cones, or alone in their shape,
-        go through ``solve``."""
-        out: list[Solution | None] = [None] * len(qps)
-        groups: dict[tuple[int, int], list[int]] = {}
-        for i, qp in enumerate(qps):
-            if qp.cones:
-                out[i] = self.solve(qp)
-            else:
-                groups.setdefault((qp.n, qp.m), []).append(i)
-        for (n, m), idx in groups.items():
-            group = [qps[i] for i in idx]
-            sols = self._solve_block((n, m, len(idx)), group) if len(idx) > 1 else None
-            for i, sol in zip(idx, sols or [self.solve(qp) for qp in group]):
-                out[i] = sol
-        return [s for s in out if s is not None]
-
-    def _solve_block(self, key: tuple, qps: list[QP]) -> list[Solution] | None:
-        try:
-            res, hit, build, solve = self._native(("block",) + key, qps)
-        except Exception:  # noqa: BLE001  the caller falls back to one-by-one solves
-            return None
-        status = self._status(("block",) + key, res)
-        if not status.ok:
-            return None
-        n, m, k = key
-        xs, ys = np.asarray(res.x).reshape(k, n), np.asarray(res.y).reshape(k, m)
-        return [
-            finish(qp, self.name, status, xs[i], ys[i], iterations=res.iterations,
-                   build_time_s=split_time(build, k), solve_time_s=split_time(solve, k),
-                   info={"native_status": res.status, "cache_hit": hit,
-                         "batch_size": k, "status_polish": res.status_polish})
-            for i, qp in enumerate(qps)
-        ]
+    # solve_batch: SolverBase's loop. A block-diagonal batch (one OSQP for all robots) was
+    # slower and less accurate on the VPFM-QP problems (profile, 19 robots per step, realtime:
+    # 115 joint iterations against 60 alone, ~150 against ~125 us per robot; before the polish
+    # retries the default profile was off by 1.7e-2): the slowest robot sets the iteration
+    # count, and one wrong active-set guess fails the polish of all of them.
