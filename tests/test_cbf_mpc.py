@@ -203,3 +203,41 @@ def test_non_convex_robot_gets_one_dual_set_per_piece_pair():
     ep = simulate(world, ctrl, 0.1, 120)
     assert ep.record["outcome"] != "collision" and ep.record["min_clearance_m"] > 0
     assert ep.record["robot_convergence"] >= 0.5
+
+
+@pytest.mark.parametrize("gap", [0.01, 0.03])
+def test_the_relaxation_never_removes_the_barrier_inside_the_margin(gap):
+    """A slow square (0.05 m/s) 0.01-0.03 m from a square predicted to come at it at 0.6 m/s:
+    no input keeps the margin. The relaxation used to scale h0 - d_m < 0 too, so omega_k > 1
+    brought the right side to 0 (lam = mu = 0 then satisfy the row) and the solve 'succeeded'
+    with a plan touching the neighbour (planned distance 0). Now it either keeps the recovery
+    bound d_m - gamma (d_m - h0) at step 1 or fails (and brakes)."""
+    sq = rectangle(0.4, 0.4)
+    world = World(polygons=[sq, sq], poses=np.array([[0.0, 0.0, 0.0], [-0.4 - gap, 0.0, 0.0]]),
+                  targets=np.array([[-2.0, 0.0, 0.0], [2.0, 0.0, 0.0]]),
+                  v_max=np.array([0.05, 0.8]), omega_max=np.array([0.2, 2.0]),
+                  sensing_radius=np.full(2, 2.0), buffer=np.full(2, 0.1))
+    world.velocities = np.array([[0.0, 0.0, 0.0], [0.6, 0.0, 0.0]])
+    world.dt = 0.1
+    ctrl = make_controller("cbf_mpc", FAST)
+    ctrl.reset(world, np.random.default_rng(0))
+    cmd = ctrl.command(world, 0.0)
+    call = cmd.info.solver_calls[0]
+    cfg = ctrl.cfg
+    planned = dual_distance(ctrl.pieces[0][0], world.poses[0] + 0.1 * cmd.velocities[0],
+                            ctrl.pieces[1][0], world.poses[1] + 0.1 * world.velocities[1])[0]
+    if call["success"]:
+        assert planned >= cfg.margin - cfg.gamma * (cfg.margin - gap) - 1e-4
+    else:
+        np.testing.assert_array_equal(cmd.velocities[0], 0.0)
+
+
+def test_barrier_right_side_inside_the_margin_is_positive_for_any_omega():
+    import casadi as ca
+    w, h0 = ca.SX.sym("w"), 0.02
+    pos, neg = cbf_mpc.rhs_terms(ca, ca.DM(h0), 0.1)
+    rhs = ca.Function("rhs", [w], [0.1 + 0.8 * (w * pos + neg)])
+    for omega in (0.0, 1.0, 1.6, 10.0):
+        assert float(rhs(omega)) == pytest.approx(0.1 - 0.8 * 0.08)
+    pos, neg = cbf_mpc.rhs_terms(ca, ca.DM(0.5), 0.1)  # outside: omega in [0, 1] relaxes to d_m
+    assert float(ca.Function("r", [w], [0.1 + 0.8 * (w * pos + neg)])(0.0)) == pytest.approx(0.1)

@@ -15,7 +15,7 @@ Robot i, horizon N, barrier steps k = 1..N_c, inputs u_k = (vx, vy, omega)_k wor
            (bounds), omega_k >= 0, and for every active obstacle slot s, own convex piece p and
            k = 1..N_c, with lam (M_p,), mu (M_max,) decision variables of that (s, p, k):
            -b_p^T lam - g_s^T mu - delta_k^T R(theta_k) A_p^T lam
-                                   >= omega_k gamma^k (h0_{s,p} - d_m) + d_m,
+                 >= d_m + gamma^k (omega_k max(e, 0) + min(e, 0)),  e = h0_{s,p} - d_m,
            R(theta_k) A_p^T lam + G_s^T mu = 0,   ||A_p^T lam||^2 <= 1,   lam, mu >= 0,
 where c_k = 1 (c_N = w_terminal), |u|_rho^2 = vx^2 + vy^2 + (rho omega)^2 with rho the robot's
 circumradius (omega as rim speed), phi* = phi_0 + wrap(phi_target - phi_0) (the wrapped
@@ -23,7 +23,10 @@ orientation error is quadratic), {A_p y <= b_p} the robot's piece and {G_s y <= 
 obstacle's in their body frames (unit rows), (theta_k, delta_k) = (phi_k - phi_s,k,
 R(phi_s,k)^T (t_k - t_s,k)) the robot's step-k pose relative to the obstacle piece's predicted
 pose (constant velocity: pose_s + k dt vel_s, its velocity of the last step; walls static),
-h0 the current piece-to-piece distance, d_m = `margin`. The left side of the first row is the
+h0 the current piece-to-piece distance, d_m = `margin`. omega_k relaxes the decay only where
+h0 >= d_m (the right side stays >= d_m); a pair already inside the margin must move back toward
+it at the rate gamma, unrelaxed (an omega_k > 1 there would let the right side reach 0, a row
+that lam = mu = 0 satisfy: no barrier at all; see `rhs_terms`). The left side of the first row is the
 dual objective of the distance program (see `cbf_mpc_dual`): for any feasible (lam, mu) it is
 a lower bound of the distance at step k, so the barrier holds for the true distance.
 
@@ -41,10 +44,11 @@ cached per process. Each step starts from the previous solution shifted by one s
 rolled out from the current pose), with the dual variables of every active (s, p, k) set to the
 closed-form distance duals at that guess's step-k poses (`dual_init = "predicted"`; "current":
 the current distance's duals, for new slots only) and omega_k the value closest to 1 keeping
-the guess feasible. It is solved first warm (IPOPT warm start with the shifted lam_x, lam_g,
-mu_init 1e-4, at most `warm_max_iter` iterations), and if that fails cold (the same primal
-guess, IPOPT's own multipliers). A failed solve (stats()['success'] False, or an exception) is
-recorded in the step's solver_calls and that robot commands zero (brakes) for the step.
+the guess feasible (at most 1). It is solved first warm (IPOPT warm start with the shifted
+lam_x, lam_g, mu_init 1e-4, at most `warm_max_iter` iterations), and if that fails cold (the
+same primal guess, IPOPT's own multipliers). A failed solve (stats()['success'] False, or an
+exception) is recorded in the step's solver_calls and that robot commands zero (brakes) for
+the step.
 """
 
 from __future__ import annotations
@@ -206,7 +210,10 @@ class _Problem:
                     z_at += piece.m + m_max
                     hd, eq, nrm = barrier_rows(ca, lam, mu, piece.A, piece.b, gm, gv,
                                                xs[k - 1], pose + k * dt * vel)
-                    rhs = w[k - 1] * cfg.gamma ** k * (h0[p] - cfg.margin) + cfg.margin
+                    # omega_k relaxes only the decay of a positive h0 - d_m; inside the
+                    # margin the recovery h_k >= gamma^k h_0 is kept as is (see rhs_terms)
+                    pos, neg = rhs_terms(ca, h0[p], cfg.margin)
+                    rhs = cfg.margin + cfg.gamma ** k * (w[k - 1] * pos + neg)
                     rows += [hd - rhs, eq, nrm]
                     cost += cfg.w_dual * (ca.sumsqr(lam) + ca.sumsqr(mu))
                     self.row_index[s, p, k] = g_at
@@ -262,6 +269,19 @@ class _Problem:
             r2 = self.row_index[s, p, min(k + 1, nc)]
             idx[r:r + 4] = np.arange(r2, r2 + 4)
         return idx
+
+
+def rhs_terms(ca, h0, margin: float):
+    """(max(h0 - d_m, 0), min(h0 - d_m, 0)): the barrier's right side is
+    d_m + gamma^k (omega_k pos + neg). The relaxation omega_k >= 0 scales only a positive
+    h0 - d_m, where omega_k < 1 loosens the decay toward h_k >= d_m. Inside the margin
+    (h0 < d_m) it would loosen by omega_k > 1, without bound: at omega_k = d_m / (gamma^k
+    (d_m - h0)) the right side is 0, which lam = mu = 0 satisfy, so the barrier vanished and
+    robots that had come within the margin could close the last gap (the collisions of the
+    dense antipodal runs). There the row is d_m - gamma^k (d_m - h0) > 0 instead: the distance
+    is brought back toward the margin at the rate gamma, never relaxed."""
+    e = h0 - margin
+    return ca.fmax(e, 0), ca.fmin(e, 0)
 
 
 _CACHE: dict[tuple, _Problem] = {}
@@ -445,7 +465,7 @@ class CBFMPC:
             path = pose + self.dt * np.cumsum(x0[:3 * n].reshape(n, 3), axis=0)
         else:
             path = x0[prob.x_at:prob.x_at + 3 * n].reshape(n, 3)
-        w_lo, w_hi = np.zeros(nc), np.full(nc, np.inf)  # omega_k keeping the guess feasible
+        w_hi = np.full(nc, np.inf)  # the largest omega_k <= 1 keeping the guess feasible
         for s, slot in enumerate(slots):
             owners.append(None if slot is None else slot[-1])
             if slot is None:  # fixed at zero, free rows: no multipliers
@@ -470,11 +490,10 @@ class CBFMPC:
                     if predicted:  # the distance duals at the guess's step-k poses
                         d, lam, mu = dual_distance(self.pieces[i][p], path[k - 1], piece,
                                                    opose + k * self.dt * ovel)
-                        gap, base = d - cfg.margin, cfg.gamma ** k * (h0[p] - cfg.margin)
+                        gap = d - cfg.margin - cfg.gamma ** k * min(h0[p] - cfg.margin, 0.0)
+                        base = cfg.gamma ** k * max(h0[p] - cfg.margin, 0.0)
                         if base > 0:
                             w_hi[k - 1] = min(w_hi[k - 1], max(gap, 0.0) / base)
-                        elif base < 0 and gap < 0:
-                            w_lo[k - 1] = max(w_lo[k - 1], gap / base)
                     elif fresh:  # the duals of the current distance
                         lam, mu = lam0[p], mu0[p]
                     else:
@@ -482,7 +501,7 @@ class CBFMPC:
                     x0[ls], x0[ms] = lam, 0.0
                     x0[ms.start:ms.start + piece.m] = mu
         if predicted:
-            x0[prob.w_at:prob.w_at + nc] = np.where(w_lo <= w_hi, np.clip(1.0, w_lo, w_hi), w_hi)
+            x0[prob.w_at:prob.w_at + nc] = np.minimum(1.0, w_hi)
         x0 = np.clip(x0, lbx, ubx)
         self.last_args = {"x0": x0, "p": par, "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
         t0, c0 = time.perf_counter(), time.process_time()
