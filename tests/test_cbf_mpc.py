@@ -123,14 +123,14 @@ def test_one_nlp_per_shape_built_once_and_reused():
     ctrl = make_controller("cbf_mpc", {**FAST, "w_rate": 0.123})  # a layout no other test has
     ctrl.reset(world, np.random.default_rng(0))
     assert ctrl.built == 2  # two shapes
-    solvers = [p.solvers["warm"] for p in ctrl.problems]
+    solvers = [p.solvers["cold"] for p in ctrl.problems]
     cached = len(cbf_mpc._CACHE)
     for k in range(3):
         cmd = ctrl.command(world, 0.1 * k)
         world.step(cmd.velocities, 0.1)
         assert [c["robot"] for c in cmd.info.solver_calls] == [0, 1]
         assert all(c["success"] and c["iterations"] > 0 for c in cmd.info.solver_calls)
-    assert len(cbf_mpc._CACHE) == cached and [p.solvers["warm"] for p in ctrl.problems] == solvers
+    assert len(cbf_mpc._CACHE) == cached and [p.solvers["cold"] for p in ctrl.problems] == solvers
     ctrl.reset(world, np.random.default_rng(0))
     assert ctrl.built == 0  # the next episode reuses them
 
