@@ -127,7 +127,9 @@ class AutoAssembly(Common):
     `part` holds the [[part]] tables: `target` [x, y] of the part's reference point and
     `vertices` [[x, y], ...] relative to it. Starts: the first parts-many cells, row by row from
     the top, of a `grid` x `grid` grid over [-extent, extent]^2, assigned by a seeded uniform
-    permutation.
+    permutation (`start_assignment = "uniform"`, the paper's "random order"), or, as a dial of
+    how mixed the starts are, part i in cell i followed by k seeded random transpositions
+    (`start_assignment = k`; 0 keeps the listed order).
     """
 
     family: Literal["auto_assembly"]
@@ -137,10 +139,14 @@ class AutoAssembly(Common):
     start_orientation: float   # [rad]
     target_orientation: float  # [rad]
     v_max: float               # [m/s]
+    start_assignment: str | int  # "uniform", or k transpositions of the listed order
 
     def check(self) -> Iterator[tuple[str, str]]:
         yield from super().check()
         yield from _positive(self, "extent", "v_max")
+        a = self.start_assignment
+        if (isinstance(a, str) and a != "uniform") or (isinstance(a, int) and a < 0):
+            yield "start_assignment", f"must be 'uniform' or a number of swaps >= 0, got {a!r}"
         for i, part in enumerate(self.part):
             if set(part) != {"target", "vertices"}:
                 yield f"part[{i}]", f"needs exactly the keys target and vertices, got {sorted(part)}"
@@ -286,8 +292,19 @@ def _assembly_layout(s: AutoAssembly) -> tuple[list[Polygon], np.ndarray, np.nda
     return polygons, cells, targets
 
 
+def _assignment(n: int, mode: str | int, rng: np.random.Generator) -> np.ndarray:
+    """Cell of each part: a uniform permutation, or k random transpositions of the identity."""
+    if mode == "uniform":
+        return rng.permutation(n)
+    order = np.arange(n)
+    for _ in range(mode if n > 1 else 0):
+        i, j = rng.choice(n, 2, replace=False)
+        order[[i, j]] = order[[j, i]]
+    return order
+
+
 def _auto_assembly(s: AutoAssembly, rng: np.random.Generator) -> World:
     polygons, cells, target = _assembly_layout(s)
-    start_xy = cells[rng.permutation(len(polygons))]
+    start_xy = cells[_assignment(len(polygons), s.start_assignment, rng)]
     start = np.column_stack([start_xy, np.full(len(polygons), s.start_orientation)])
     return _world(s, polygons, start, target, s.v_max)

@@ -18,6 +18,7 @@ from coord.errors import CoordError
 ROOT = Path(__file__).resolve().parents[1]
 ANTIPODAL = ROOT / "scenarios" / "antipodal.toml"
 HEXAGONS = ROOT / "scenarios" / "dense_hexagons.toml"
+ASSEMBLY = ROOT / "scenarios" / "auto_assembly.toml"
 
 
 def _angle_diff(a, b) -> np.ndarray:
@@ -163,6 +164,52 @@ def test_hexagons_r04_do_not_overlap_and_target_gap() -> None:
     assert _min_gap(targets) == pytest.approx(1.0 - math.sqrt(3) * r, abs=1e-9)
     # at the start the vertices (orientation 0) face the horizontal neighbours
     assert _min_gap(starts) == pytest.approx(1.2 - 2 * r, abs=1e-9)
+
+
+# ---------------------------------------------------------------- auto-assembly (Sec. IV-B3)
+
+
+def _assembly_cells(poses: np.ndarray) -> list[tuple[float, float]]:
+    return [(round(float(x), 6), round(float(y), 6)) for x, y in poses[:, :2]]
+
+
+def test_assembly_parts_targets_and_starts() -> None:
+    sc = scenarios.load(ASSEMBLY)
+    w = scenarios.build(sc, np.random.default_rng(3))
+    shapes = [shapely.Polygon(p["vertices"]) for p in sc.part]
+    assert w.n == 15 and all(s.is_valid for s in shapes)
+    assert sum(not s.equals(s.convex_hull) for s in shapes) == 13  # 13 non-convex, 2 convex
+    assert {len(p["vertices"]) for p in sc.part} <= set(range(6, 15))
+    targets = _shapes(w, w.targets)
+    assert _no_overlap(targets)
+    assert _min_gap(targets) == pytest.approx(0.189, abs=1e-3)  # FACTS.md
+    starts = _shapes(w, w.poses)
+    assert _no_overlap(starts)
+    np.testing.assert_allclose(w.poses[:, 2], np.pi / 4, atol=1e-12)
+    centres = 4.5 - 2.25 * (np.arange(4) + 0.5)  # 4 x 4 cells over [-4.5, 4.5]^2
+    grid = [(round(float(x), 6), round(float(y), 6)) for y in centres for x in -centres]
+    assert set(_assembly_cells(w.poses)) <= set(grid) and len(set(_assembly_cells(w.poses))) == 15
+
+
+def test_assembly_start_assignment_dial() -> None:
+    listed = scenarios.build(scenarios.load(ASSEMBLY, {"start_assignment": 0}),
+                             np.random.default_rng(0))
+    cells = _assembly_cells(listed.poses)
+    ys = [y for _, y in cells]
+    assert ys == sorted(ys, reverse=True)  # part i in cell i, row by row from the top
+    for seed in range(5):
+        one = scenarios.build(scenarios.load(ASSEMBLY, {"start_assignment": 1}),
+                              np.random.default_rng(seed))
+        moved = [a != b for a, b in zip(cells, _assembly_cells(one.poses))]
+        assert sum(moved) == 2  # one transposition
+    uniform = [tuple(_assembly_cells(scenarios.build(scenarios.load(ASSEMBLY),
+                                                     np.random.default_rng(s)).poses))
+               for s in range(20)]
+    assert len(set(uniform)) == 20 and all(sorted(u) == sorted(cells) for u in uniform)
+    with pytest.raises(CoordError, match="start_assignment"):
+        scenarios.load(ASSEMBLY, {"start_assignment": "sorted"})
+    with pytest.raises(CoordError, match="start_assignment"):
+        scenarios.load(ASSEMBLY, {"start_assignment": -1})
 
 
 # ---------------------------------------------------------------- validation errors
