@@ -106,7 +106,7 @@ class CasadiSolver(SolverBase):
     """A ``casadi.conic`` plugin with per-shape caching and warm starts."""
 
     def __init__(self, settings: Settings | None = None, plugin: str = "qpoases",
-                 cache_size: int = 8) -> None:
+                 cache_size: int = 16) -> None:
         super().__init__(settings)
         if plugin in REFUSED:
             raise ValueError(f"casadi plugin {plugin!r} is refused: {REFUSED[plugin]}")

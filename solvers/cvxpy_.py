@@ -107,7 +107,7 @@ class CvxpySolver(SolverBase):
     """A DPP cvxpy model per structure, solved with ``solver`` ("CLARABEL" or "OSQP")."""
 
     def __init__(self, settings: Settings | None = None, solver: str = "CLARABEL",
-                 cache_size: int = 8) -> None:
+                 cache_size: int = 16) -> None:
         super().__init__(settings)
         import cvxpy  # noqa: F401  (fail early if missing)
 

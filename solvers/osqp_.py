@@ -63,6 +63,12 @@ CHECK_TERMINATION = 10
 """Iterations between termination checks (OSQP's default 25): on the controller QPs the
 median drops from 100 to 80-90 iterations at 1e-3; a check costs about one iteration."""
 
+RHO = 0.1
+"""OSQP's initial ADMM step size (its default), set again before every solve of a cached
+solver: adaptive rho leaves the last problem's value behind, and a problem solved after one
+whose rho drifted far could stall (SOLVED_INACCURATE at max_iter where a fresh solver takes
+40 iterations), so a robot's answer depended on which QP came before it."""
+
 POLISH_RETRIES = 2
 """When a requested polish fails (OSQP guessed the active set wrong, e.g. one of four rows
 at a vertex missed at 1e-3), ADMM continues from its iterate with ``eps / 10`` and polishes
@@ -80,6 +86,7 @@ def osqp_options(s: Settings) -> dict[str, Any]:
         "polishing": bool(s.polish),
         "verbose": bool(s.verbose),
         "check_termination": CHECK_TERMINATION,
+        "rho": RHO,
     }
 
 
@@ -110,6 +117,7 @@ def _update_solve_core(core: Any, q: np.ndarray, lo: np.ndarray, up: np.ndarray,
     core.update_data_vec(q=q, l=np.maximum(lo, -_INFTY), u=np.minimum(up, _INFTY))
     if Px.size or Ax.size:
         core.update_data_mat(P_x=Px, P_i=None, A_x=Ax if Ax.size else None, A_i=None)
+    core.update_rho(RHO)  # each problem from OSQP's initial rho, not the last one's adapted
     core.solve()
     i, sol = core.info, core.solution
     return _Result(np.array(sol.x), np.array(sol.y), i.status_val, i.status, int(i.iter),
@@ -134,7 +142,7 @@ class OsqpSolver(SolverBase):
 
     name = "osqp"
 
-    def __init__(self, settings: Settings | None = None, cache_size: int = 8) -> None:
+    def __init__(self, settings: Settings | None = None, cache_size: int = 16) -> None:
         super().__init__(settings)
         import osqp
 

@@ -219,6 +219,22 @@ def test_update_path_matches_fresh_solvers(name: str) -> None:
         assert fresh.build_time_s > 0 and not fresh.info["cache_hit"]
 
 
+def test_osqp_update_path_does_not_depend_on_the_previous_problem() -> None:
+    """A cached OSQP solver restarts ADMM from its initial rho: without warm starts
+    (`realtime`) each answer and its iteration count equal a fresh solver's, whatever was
+    solved before; with them (`default`) only the path differs."""
+    rng = np.random.default_rng(5)
+    seq = [controller_qp(rng, "rows") for _ in range(10)]
+    for profile in ("realtime", "default"):
+        cached = solver("osqp", profile)
+        for qp in seq:
+            sol, fresh = cached.solve(qp), solver("osqp", profile).solve(qp)
+            assert sol.status is fresh.status
+            if profile == "realtime":
+                assert sol.iterations == fresh.iterations
+            np.testing.assert_allclose(sol.x, fresh.x, rtol=0, atol=1e-9)
+
+
 @pytest.mark.parametrize("name", ["osqp", "clarabel", "casadi-daqp", "cvxpy-clarabel"])
 def test_batch_equals_loop(name: str) -> None:
     rng = np.random.default_rng(11)

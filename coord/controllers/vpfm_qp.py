@@ -105,8 +105,9 @@ class VPFMQP(VPFM):
 
     def problems(self, world: World, cone: bool = True) -> list:
         """Every robot's QP at the current state, the speed limit as a cone or (cone=False)
-        the inscribed K-gon. Shapes are fixed per configuration: unused safety rows are
-        inactive, so back-ends update their solvers instead of rebuilding them."""
+        the inscribed K-gon. All robots of a step share one shape: as many safety rows as the
+        robot that needs most (0..max_rows), padded with always-true rows, so a back-end meets
+        at most max_rows + 1 shapes and updates its cached solvers instead of rebuilding them."""
         import solvers
 
         prox = sense(world)
@@ -122,14 +123,17 @@ class VPFMQP(VPFM):
             p[:, 3, 3] = 2.0 * self.cfg.slack_quadratic
             q[:, 3] = self.cfg.slack_linear
         a, lo, hi = self.template(world, cone)
-        a, lo = a.copy(), lo.copy()
         if self.cfg.safety:
             safety = self.safety_rows(world, prox)
             k_max = max(len(rows) for rows in safety)
+            keep = np.r_[0:k_max, self.cfg.max_rows:a.shape[1]]  # the step's safety rows
+            a, lo, hi = a[:, keep], lo[:, keep], hi[:, keep]  # (fancy indexing: copies)
             for i, rows in enumerate(safety):  # template rows 0..k-1
                 a[i, :len(rows)] = rows[:, :4]
                 lo[i, :len(rows)] = rows[:, 4]
                 lo[i, len(rows):k_max] = -1.0  # 0 >= -1: one structure for the step's robots
+        else:
+            lo = lo.copy()
         self.last_map = self.variable_map(p, cone)
         if self.last_map is not None:  # x = T x' (solvers.transform): rows, cones unchanged
             p, q, a = solvers.transform_arrays(self.last_map, p, q, a)
