@@ -8,8 +8,9 @@ same form; `max_dev` is the largest deviation of x = (vx, vy, omega, s) from it,
 controller's variables.
 
 One row per back-end with the `default` settings, one QP per call (`mode` "single"); then,
-for the direct back-ends (`DIRECT`), the `realtime` profile and the block-diagonal batch of
-each step's QPs (`mode` "batch": per-robot time = the batch's time / robots).
+for the direct back-ends (`DIRECT`), the `realtime` profile, and for Clarabel the
+block-diagonal batch of each step's QPs (`mode` "batch": per-robot time = the batch's time /
+robots; OSQP's batch is a loop of single solves, so it has no batch rows).
 """
 
 from __future__ import annotations
@@ -22,9 +23,11 @@ import numpy as np
 import solvers
 from coord import scenario as scenarios
 from coord.controllers import make_controller
+from coord.controllers.vpfm_qp import CONE_BACKENDS
 
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "dense_hexagons.toml"
 DIRECT = ("osqp", "clarabel")
+BLOCK_BATCH = ("clarabel",)  # back-ends whose solve_batch is one block-diagonal problem
 EXTRA = (("realtime", "single"), ("default", "batch"), ("realtime", "batch"))
 
 
@@ -47,11 +50,6 @@ def record_steps(steps: int = 40, seed: int = 0, radius: float = 0.4,
     return out
 
 
-def record_problems(steps: int = 40, seed: int = 0, radius: float = 0.4) -> list:
-    """The cone-form problems of `record_steps` as one list."""
-    return [qp for qps, _ in record_steps(steps, seed, radius)["cone"] for qp in qps]
-
-
 def _solve(solver: Any, steps: list[tuple[list, Any]], mode: str) -> list:
     """Solutions in the controller's variables (x = T x')."""
     out = []
@@ -72,10 +70,11 @@ def profile(backends: list[str] | None = None, steps: int = 40, seed: int = 0,
     names = backends or solvers.available()
     runs = [(name, "default", "single") for name in names]
     if extra:
-        runs += [(name, st, mode) for name in names if name in DIRECT for st, mode in EXTRA]
+        runs += [(name, st, mode) for name in names if name in DIRECT for st, mode in EXTRA
+                 if mode == "single" or name in BLOCK_BATCH]
     rows = []
     for name, settings, mode in runs:
-        form = "cone" if name in ("clarabel", "cvxpy-clarabel") else "kgon"
+        form = "cone" if name in CONE_BACKENDS else "kgon"
         sols = _solve(solvers.make_solver(name, settings), forms[form], mode)
         summary = solvers.summarize(sols)
         dev = [float(np.abs(s.x - r.x).max())

@@ -117,7 +117,10 @@ class CasadiSolver(SolverBase):
         self.plugin = plugin
         self.name = f"casadi-{plugin}"
         self._opts = plugin_options(plugin, self.settings)
-        self._tol = max(100.0 * max(self.settings.eps_abs, self.settings.eps_rel), 1e-6)
+        # a claimed success is checked to 100 x the tolerance, at most 1e-3 (casadi-osqp
+        # runs unpolished, so 1e-3 settings would otherwise accept 0.1 violations)
+        self._tol = min(max(100.0 * max(self.settings.eps_abs, self.settings.eps_rel), 1e-6),
+                        1e-3)
         self._cache = LRUCache(cache_size)
 
     def _entry(self, n: int, m: int) -> dict[str, Any]:

@@ -138,7 +138,7 @@ def _exception_status(exc: Exception) -> Status:
 
 
 class OsqpSolver(SolverBase):
-    """OSQP with per-shape caching, the ``update`` path and block-diagonal batches."""
+    """OSQP with per-shape caching and the ``update`` path; batches are a loop."""
 
     name = "osqp"
 
@@ -149,6 +149,7 @@ class OsqpSolver(SolverBase):
         self._cache = LRUCache(cache_size)
         self._status_names = {getattr(osqp.SolverStatus, k): k for k in _STATUS}
         self._ok_vals = {getattr(osqp.SolverStatus, k) for k, v in _STATUS.items() if v.ok}
+        self._solved_val = osqp.SolverStatus.OSQP_SOLVED
         self._tri: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def _data(self, qp: QP) -> tuple[np.ndarray, ...]:
@@ -198,7 +199,8 @@ class OsqpSolver(SolverBase):
 
     def _repolish(self, solver: Any, res: _Result) -> _Result:
         """Continue ADMM from ``res`` at ``eps / 10`` per retry until a polish succeeds
-        (``POLISH_RETRIES``); iterations add up. Settings are restored afterwards."""
+        (``POLISH_RETRIES``); only a SOLVED retry replaces ``res``; iterations add up (each
+        retry has the full ``max_iter``). Settings are restored afterwards."""
         s, iters = self.settings, res.iterations
         try:
             for k in range(1, POLISH_RETRIES + 1):
@@ -207,7 +209,7 @@ class OsqpSolver(SolverBase):
                 solver.warm_start(x=res.x, y=res.y)
                 new = _solve_public(solver)
                 iters += new.iterations
-                if new.status_val not in self._ok_vals:
+                if new.status_val != self._solved_val:  # keep the SOLVED, unpolished answer
                     break
                 res = new
                 if res.status_polish != _POLISH_FAILED:

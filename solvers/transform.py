@@ -41,17 +41,22 @@ def diagonal(d: np.ndarray) -> np.ndarray:
 def whitening(P: np.ndarray, block: Sequence[int], threshold: float = 100.0) -> np.ndarray:
     """``T`` whitening ``P[block, block]`` of each problem whose block has a condition number
     above ``threshold`` (estimated from the Cholesky factor as ``(max L_ii / min L_ii)^2``,
-    a lower bound), the identity elsewhere. If a block is not positive definite, every
-    ``T`` is the identity (any invertible ``T`` gives the same solution)."""
+    a lower bound), the identity elsewhere, and for a problem whose block is not positive
+    definite (any invertible ``T`` gives the same solution)."""
     P = np.asarray(P, dtype=float)
     idx = np.asarray(block)
     T = np.broadcast_to(np.eye(P.shape[-1]), P.shape).copy()
+    sub = P[..., idx[:, None], idx[None, :]]
     try:
-        L = np.linalg.cholesky(P[..., idx[:, None], idx[None, :]])
-    except np.linalg.LinAlgError:
-        return T
+        L = np.linalg.cholesky(sub)
+    except np.linalg.LinAlgError:  # some block is not PD: factor each, identity for those
+        if sub.ndim == 2:
+            return T
+        k = len(idx)
+        L = np.stack([_cholesky_or_nan(b) for b in sub.reshape(-1, k, k)]).reshape(sub.shape)
     diag = np.diagonal(L, axis1=-2, axis2=-1)
-    bad = (diag.max(-1) / diag.min(-1)) ** 2 > threshold
+    with np.errstate(invalid="ignore"):
+        bad = (diag.max(-1) / diag.min(-1)) ** 2 > threshold  # NaN (not PD): False
     if bad.any():
         W = np.swapaxes(np.linalg.inv(L[bad] if L.ndim > 2 else L), -1, -2)  # L^-T
         if T.ndim > 2:
@@ -59,6 +64,13 @@ def whitening(P: np.ndarray, block: Sequence[int], threshold: float = 100.0) -> 
         else:
             T[np.ix_(idx, idx)] = W
     return T
+
+
+def _cholesky_or_nan(b: np.ndarray) -> np.ndarray:
+    try:
+        return np.linalg.cholesky(b)
+    except np.linalg.LinAlgError:
+        return np.full_like(b, np.nan)
 
 
 def transform_arrays(T: np.ndarray, P: np.ndarray, q: np.ndarray, A: np.ndarray | None = None

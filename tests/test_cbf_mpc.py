@@ -96,9 +96,10 @@ def _square_and_block(as_wall: bool) -> World:
                  omega_max=np.array([2.0, 2.0]), **kw)
 
 
-@pytest.mark.parametrize("as_wall", [True, False], ids=["wall", "robot"])
-def test_barrier_keeps_the_robot_off_a_block_on_its_straight_path(as_wall):
-    ctrl = make_controller("cbf_mpc", FAST)
+@pytest.mark.parametrize("as_wall, warm", [(True, False), (False, False), (True, True)],
+                         ids=["wall", "robot", "wall-warm-start"])
+def test_barrier_keeps_the_robot_off_a_block_on_its_straight_path(as_wall, warm):
+    ctrl = make_controller("cbf_mpc", {**FAST, "warm_start": warm})
     world = _square_and_block(as_wall)
     ctrl.reset(world, np.random.default_rng(0))
     ep = simulate(world, ctrl, 0.1, 90)
@@ -108,6 +109,19 @@ def test_barrier_keeps_the_robot_off_a_block_on_its_straight_path(as_wall):
     assert ep.record["min_clearance_m"] > (0.9 * ctrl.cfg.margin if as_wall else 0.0)
     if as_wall:
         assert ep.record.get("fallbacks", 0) == 0
+
+
+def test_warm_start_tries_the_previous_multipliers_first():
+    ctrl = make_controller("cbf_mpc", {**FAST, "warm_start": True})
+    world = _square_and_block(True)
+    ctrl.reset(world, np.random.default_rng(0))
+    world.dt = 0.1
+    seen = []
+    for k in range(5):
+        cmd = ctrl.command(world, 0.1 * k)
+        world.step(cmd.velocities, 0.1)
+        seen += [c["attempts"][0] for c in cmd.info.solver_calls]
+    assert seen[0] == "cold" and "warm" in seen[1:]  # no multipliers before the first solve
 
 
 @pytest.mark.parametrize("as_wall", [True, False], ids=["wall", "robot"])

@@ -131,6 +131,8 @@ def test_whitening_only_above_the_threshold_and_never_without_a_factor() -> None
     T = whitening(np.stack([good, bad]), (0, 1, 2), 100.0)
     np.testing.assert_array_equal(T[0], np.eye(3))
     np.testing.assert_allclose(T[1].T @ bad @ T[1], np.eye(3), atol=1e-12)
-    singular = np.diag([1.0, 0.0, 1.0])
-    np.testing.assert_array_equal(whitening(np.stack([bad, singular]), (0, 1, 2)),
-                                  np.stack([np.eye(3)] * 2))
+    singular = np.diag([1.0, 0.0, 1.0])  # no factor: the identity, for that problem only
+    T2 = whitening(np.stack([bad, singular]), (0, 1, 2))
+    np.testing.assert_allclose(T2[0].T @ bad @ T2[0], np.eye(3), atol=1e-12)
+    np.testing.assert_array_equal(T2[1], np.eye(3))
+    np.testing.assert_array_equal(whitening(singular, (0, 1, 2)), np.eye(3))

@@ -125,7 +125,7 @@ class VPFMQP(VPFM):
         a, lo, hi = self.template(world, cone)
         if self.cfg.safety:
             safety = self.safety_rows(world, prox)
-            k_max = max(len(rows) for rows in safety)
+            k_max = max((len(rows) for rows in safety), default=0)
             keep = np.r_[0:k_max, self.cfg.max_rows:a.shape[1]]  # the step's safety rows
             a, lo, hi = a[:, keep], lo[:, keep], hi[:, keep]  # (fancy indexing: copies)
             for i, rows in enumerate(safety):  # template rows 0..k-1
