@@ -158,19 +158,29 @@ def test_variable_maps_and_pruned_rows_leave_the_commands_unchanged(solver, prof
     assert kept > 0 and (pruned > 0 or opts.get("prune_rows") is False)
 
 
-def test_pruned_rows_hold_for_every_command_within_the_limits():
-    world = _states("scenarios/dense_hexagons.toml", 0.4, 3, 60, 60)[-1]
-    full = make_controller("vpfm_qp", {"prune_rows": False})
-    full.reset(world, np.random.default_rng(0))
-    pruned = make_controller("vpfm_qp")
-    pruned.reset(world, np.random.default_rng(0))
-    prox = sense(world)
-    rng = np.random.default_rng(1)
-    for i, (rows, kept) in enumerate(zip(full.safety_rows(world, prox),
-                                         pruned.safety_rows(world, prox))):
-        dropped = rows[~(rows[:, None, :] == kept[None]).all(-1).any(1)] if len(kept) else rows
-        ang = rng.uniform(0, 2 * np.pi, 200)
-        speed = world.v_max[i] * np.sqrt(rng.uniform(0, 1, 200))
-        xi = np.column_stack([speed * np.cos(ang), speed * np.sin(ang),
-                              rng.uniform(-1, 1, 200) * world.omega_max[i], np.zeros(200)])
-        assert (xi @ dropped[:, :4].T >= dropped[:, 4]).all()
+def test_pruned_rows_are_exactly_those_every_command_within_the_limits_meets():
+    """Dropped rows hold on the whole command set (||v|| <= v_max, |omega| <= omega_max,
+    s >= 0), kept rows fail somewhere on it; the set's worst case for a linear row is on its
+    boundary, sampled here at 2880 points (v on the circle, omega at +-omega_max, s = 0)."""
+    ang = np.linspace(0, 2 * np.pi, 1440, endpoint=False)
+    dropped_n = kept_n = 0
+    for world in _states("scenarios/dense_hexagons.toml", 0.4, 3, 400, 40):
+        full = make_controller("vpfm_qp", {"prune_rows": False})
+        full.reset(world, np.random.default_rng(0))
+        pruned = make_controller("vpfm_qp")
+        pruned.reset(world, np.random.default_rng(0))
+        prox = sense(world)
+        for i, (rows, kept) in enumerate(zip(full.safety_rows(world, prox),
+                                             pruned.safety_rows(world, prox))):
+            v, w = world.v_max[i], world.omega_max[i]
+            xi = np.vstack([np.column_stack([v * np.cos(ang), v * np.sin(ang),
+                                             np.full_like(ang, sign * w), np.zeros_like(ang)])
+                            for sign in (-1, 1)])
+            low = (xi @ rows[:, :4].T).min(0)  # each row's worst value over the set
+            is_kept = (rows[:, None, :] == kept[None]).all(-1).any(1) if len(kept) else \
+                np.zeros(len(rows), bool)
+            assert (low[~is_kept] >= rows[~is_kept, 4] - 1e-9).all()
+            assert (low[is_kept] < rows[is_kept, 4] + 1e-6).all()
+            dropped_n += int((~is_kept).sum())
+            kept_n += int(is_kept.sum())
+    assert dropped_n > 0 and kept_n > 0  # both kinds occur along the episode
