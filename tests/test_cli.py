@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import itertools
 import json
-import math
 from pathlib import Path
 
 import numpy as np
 import pytest
-import shapely
+from shapely_oracle import min_gap, posed_shapes
 
 from coord import cli
 from coord import scenario as scenarios
@@ -48,13 +46,7 @@ def initial_gap(overrides: dict) -> float:
     """Smallest gap between the start polygons, by shapely."""
     sc = scenarios.load(ANTIPODAL, overrides)
     w = scenarios.build(sc, np.random.default_rng(0))
-    shapes = []
-    for poly, (x, y, phi) in zip(w.polygons, w.poses):
-        v = np.asarray(poly.vertices)
-        c, s = math.cos(phi), math.sin(phi)
-        shapes.append(shapely.Polygon(np.column_stack([c * v[:, 0] - s * v[:, 1] + x,
-                                                       s * v[:, 0] + c * v[:, 1] + y])))
-    return min(a.distance(b) for a, b in itertools.combinations(shapes, 2))
+    return min_gap(posed_shapes(w.polygons, w.poses))
 
 
 def check_record(rec: dict, t_max: float, dt: float = 0.1) -> None:

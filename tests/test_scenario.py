@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import shapely
 from scipy.stats import chi2
+from shapely_oracle import min_gap, posed_shapes
 
 from coord import scenario as scenarios
 from coord.errors import CoordError
@@ -28,17 +29,10 @@ def _angle_diff(a, b) -> np.ndarray:
 
 
 def _shapes(world, poses) -> list:
-    out = []
-    for poly, (x, y, phi) in zip(world.polygons, poses):
-        v = np.asarray(poly.vertices)
-        c, s = math.cos(phi), math.sin(phi)
-        out.append(shapely.Polygon(np.column_stack([c * v[:, 0] - s * v[:, 1] + x,
-                                                    s * v[:, 0] + c * v[:, 1] + y])))
-    return out
+    return posed_shapes(world.polygons, poses)
 
 
-def _min_gap(shapes) -> float:
-    return min(a.distance(b) for a, b in itertools.combinations(shapes, 2))
+_min_gap = min_gap
 
 
 def _no_overlap(shapes) -> bool:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import itertools
-import math
 import os
 import signal
 import sqlite3
@@ -16,7 +14,7 @@ from typing import ClassVar
 
 import numpy as np
 import pytest
-import shapely
+from shapely_oracle import min_gap, posed_shapes
 
 from coord import cli
 from coord import scenario as scenarios
@@ -225,13 +223,7 @@ class _Still:
 
 def _start_gap(radius: float) -> float:
     w = scenarios.build(scenarios.load(ANTIPODAL, {"radius": radius}), np.random.default_rng(0))
-    shapes = []
-    for poly, (x, y, phi) in zip(w.polygons, w.poses):
-        v = np.asarray(poly.vertices)
-        c, s = math.cos(phi), math.sin(phi)
-        shapes.append(shapely.Polygon(np.column_stack([c * v[:, 0] - s * v[:, 1] + x,
-                                                       s * v[:, 0] + c * v[:, 1] + y])))
-    return min(a.distance(b) for a, b in itertools.combinations(shapes, 2))
+    return min_gap(posed_shapes(w.polygons, w.poses))
 
 
 def test_seeds_are_shared_across_methods_and_grid_points(tmp_path: Path, capsys,
