@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from solvers.base import QP, Solution, Status
+from solvers.kkt import objective
 
 
 class _NullWriter(io.TextIOBase):
@@ -103,7 +104,7 @@ def finish(
     if status.ok:
         xa = np.array(x, dtype=float).reshape(qp.n)
         ya = None if y is None else np.array(y, dtype=float).reshape(qp.m)
-        obj: float | None = float(xa @ (0.5 * (qp.P @ xa) + qp.q))  # objective(qp, xa)
+        obj: float | None = objective(qp, xa)
     else:
         if x is not None:
             info["iterate"] = np.array(x, dtype=float).reshape(-1)

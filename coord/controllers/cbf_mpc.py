@@ -493,8 +493,9 @@ class CBFMPC:
                     if predicted:  # the distance duals at the guess's step-k poses
                         d, lam, mu = dual_distance(self.pieces[i][p], path[k - 1], piece,
                                                    opose + k * self.dt * ovel)
-                        gap = d - cfg.margin - cfg.gamma ** k * min(h0[p] - cfg.margin, 0.0)
-                        base = cfg.gamma ** k * max(h0[p] - cfg.margin, 0.0)
+                        pos, neg = rhs_terms(np, h0[p], cfg.margin)
+                        gap = d - cfg.margin - cfg.gamma ** k * neg
+                        base = cfg.gamma ** k * pos
                         if base > 0:
                             w_hi[k - 1] = min(w_hi[k - 1], max(gap, 0.0) / base)
                     elif fresh:  # the duals of the current distance
