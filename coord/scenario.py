@@ -32,11 +32,18 @@ class Common:
     tol_pos: float            # convergence tolerance on position [m] (paper 0.05)
     tol_ang: float            # convergence tolerance on orientation [rad] (paper 0.05)
     edge_points: str | float  # control points on edges: "none", "midpoints" or a spacing [m]
+    # Acceleration limits of every robot (inf: none). The paper states none; its public code
+    # limits |dv| <= 10 m/s^2 dt and |d omega| <= 10 rad/s^2 dt after the speed limits.
+    accel_max: float | Literal["none"]  # linear [m/s^2]
+    alpha_max: float | Literal["none"]  # angular [rad/s^2]
 
     def check(self) -> Iterator[tuple[str, str]]:
         for name in ("dt", "t_max", "sensing_radius", "buffer", "tol_pos", "tol_ang"):
             if not getattr(self, name) > 0:
                 yield name, f"must be positive, got {getattr(self, name)}"
+        for name in ("accel_max", "alpha_max"):
+            if getattr(self, name) != "none" and not getattr(self, name) > 0:
+                yield name, f"must be positive or \"none\", got {getattr(self, name)}"
         if self.dt > self.t_max:
             yield "dt", f"larger than t_max ({self.dt} > {self.t_max})"
         if isinstance(self.edge_points, str) and self.edge_points not in ("none", "midpoints"):
@@ -231,7 +238,12 @@ def _world(scenario: Scenario, polygons: list[Polygon], poses, targets, v_max) -
                  omega_max=v_max / radius,  # rim-speed limit: rotation alone moves no vertex faster than v_max
                  sensing_radius=np.full(n, scenario.sensing_radius),
                  buffer=np.full(n, scenario.buffer), edge_points=scenario.edge_points,
-                 tol_pos=scenario.tol_pos, tol_ang=scenario.tol_ang, dt=scenario.dt)
+                 tol_pos=scenario.tol_pos, tol_ang=scenario.tol_ang, dt=scenario.dt,
+                 accel_max=_limit(scenario.accel_max), alpha_max=_limit(scenario.alpha_max))
+
+
+def _limit(value: float | str) -> float:
+    return math.inf if value == "none" else float(value)
 
 
 def _antipodal_layout(s: Antipodal) -> tuple[list[Polygon], np.ndarray, np.ndarray]:

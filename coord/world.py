@@ -18,6 +18,21 @@ def limit_speed(xi: np.ndarray, v_max: np.ndarray, omega_max: np.ndarray) -> np.
     return out
 
 
+def limit_acceleration(xi: np.ndarray, previous: np.ndarray, dv_max: float,
+                       domega_max: float) -> np.ndarray:
+    """(vx, vy, omega) rows moved from `previous` by at most |dv| <= dv_max (the change of the
+    linear velocity scaled back) and |d omega| <= domega_max (clipped)."""
+    out = np.array(xi, dtype=float)
+    dv = out[:, :2] - previous[:, :2]
+    norm = np.hypot(dv[:, 0], dv[:, 1])
+    fast = norm > dv_max  # rows within the limits are left bit for bit as they are
+    out[fast, :2] = previous[fast, :2] + dv[fast] * (dv_max / norm[fast])[:, None]
+    dw = out[:, 2] - previous[:, 2]
+    spin = np.abs(dw) > domega_max
+    out[spin, 2] = previous[spin, 2] + np.sign(dw[spin]) * domega_max
+    return out
+
+
 @dataclass
 class World:
     """State of the swarm. Velocities are world-frame (vx, vy, omega) of each reference point.
@@ -39,6 +54,8 @@ class World:
     velocities: np.ndarray = field(default=None)  # (N, 3)
     walls: list[tuple[Polygon, np.ndarray]] = field(default_factory=list)
     dt: float | None = None      # control period [s], set by the simulation
+    accel_max: float = np.inf    # linear acceleration limit [m/s^2] (inf: none)
+    alpha_max: float = np.inf    # angular acceleration limit [rad/s^2] (inf: none)
 
     def __post_init__(self) -> None:
         n = len(self.polygons)
@@ -81,8 +98,10 @@ class World:
         return limit_speed(command, self.v_max, self.omega_max)
 
     def step(self, command: np.ndarray, dt: float) -> np.ndarray:
-        """Apply saturated velocities to all robots at once (Euler); returns the distance moved."""
-        self.velocities = self.saturate(command)
+        """Apply the command to all robots at once (Euler) after the speed limits and then the
+        acceleration limits (relative to the current velocities); returns the distance moved."""
+        self.velocities = limit_acceleration(self.saturate(command), self.velocities,
+                                             self.accel_max * dt, self.alpha_max * dt)
         delta = dt * self.velocities
         self.poses = self.poses + delta
         self.poses[:, 2] = wrap_angle(self.poses[:, 2])

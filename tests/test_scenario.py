@@ -285,7 +285,9 @@ def test_missing_file(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("over,key", [({"radius": -1.0}, "radius"), ({"radius": 2.0}, "radius"),
                                       ({"n_robots": "ten"}, "n_robots"), ({"speed": 1.0}, "speed"),
-                                      ({"family": "dense_hexagons"}, "family")])
+                                      ({"family": "dense_hexagons"}, "family"),
+                                      ({"accel_max": 0.0}, "accel_max"),
+                                      ({"alpha_max": "off"}, "alpha_max")])
 def test_bad_overrides_name_the_key(over: dict, key: str) -> None:
     with pytest.raises(CoordError) as info:
         scenarios.load(ANTIPODAL, over)
@@ -297,6 +299,13 @@ def test_overrides_apply() -> None:
     assert sc.radius == 0.5 and sc.t_max == 7.0 and isinstance(sc.t_max, float)
     assert sc.steps == 70
     assert scenarios.load(ANTIPODAL).radius == 0.1  # the file is not changed
+
+
+def test_acceleration_limits_reach_the_world() -> None:
+    rng = np.random.default_rng(0)
+    assert np.isinf(scenarios.build(scenarios.load(ANTIPODAL), rng).accel_max)  # "none"
+    world = scenarios.build(scenarios.load(ANTIPODAL, {"accel_max": 10, "alpha_max": 4.5}), rng)
+    assert (world.accel_max, world.alpha_max) == (10.0, 4.5)
 
 
 def test_negative_grid_is_rejected() -> None:

@@ -30,11 +30,11 @@ class Constant:
         return Command(self.velocities.copy())
 
 
-def _world(polygons, poses, targets, v_max=1.0, omega_max=1.0):
+def _world(polygons, poses, targets, v_max=1.0, omega_max=1.0, **limits):
     n = len(polygons)
     return World(polygons=polygons, poses=np.array(poses, float), targets=np.array(targets, float),
                  v_max=np.full(n, v_max), omega_max=np.full(n, omega_max),
-                 sensing_radius=np.full(n, 2.0), buffer=np.full(n, 0.1))
+                 sensing_radius=np.full(n, 2.0), buffer=np.full(n, 0.1), **limits)
 
 
 def test_head_on_robots_collide_at_the_first_overlapping_step():
@@ -90,3 +90,28 @@ def test_robots_move_together_from_the_same_state_and_speed_is_limited():
     np.testing.assert_allclose(second[0], first[0] + 0.1 * np.array([0.3, 0.4, 0.2]))
     np.testing.assert_allclose(second[1], first[1] + 0.1 * np.array([0.1, 0.0, -0.1]))
     np.testing.assert_allclose(world.velocities[0], [0.3, 0.4, 0.2])
+
+
+def test_acceleration_limits_bound_the_change_of_velocity_after_the_speed_limits():
+    sq = rectangle(0.2, 0.2)
+    world = _world([sq, sq], [[0, 0, 0], [3, 0, 0]], [[9, 9, 0], [9, 9, 0]], v_max=0.5,
+                   omega_max=2.0, accel_max=2.0, alpha_max=3.0)
+    ctrl = Constant([[3.0, 4.0, -2.0], [0.1, 0.0, 0.2]])
+    simulate(world, ctrl, 0.1, 4)
+    seen = ctrl.seen
+    # robot 0: speed-limited to (0.3, 0.4), reached 0.2 m/s per step; omega -0.3 rad/s per step
+    for k, (speed, omega) in enumerate([(0.2, -0.3), (0.4, -0.6), (0.5, -0.9)]):
+        step = seen[k + 1][0] - seen[k][0]
+        np.testing.assert_allclose(step, 0.1 * np.array([0.6 * speed, 0.8 * speed, omega]))
+    # robot 1 asks for a change within the limits: applied exactly
+    np.testing.assert_array_equal(world.velocities[1], [0.1, 0.0, 0.2])
+    assert np.hypot(*world.velocities[0, :2]) <= 0.5 + 1e-12
+
+
+def test_without_acceleration_limits_commands_pass_bit_for_bit():
+    sq = rectangle(0.2, 0.2)
+    world = _world([sq], [[0, 0, 0]], [[9, 9, 0]])
+    cmd = np.array([[0.1234567891, -0.3, 0.7]])
+    world.velocities = np.array([[0.3, 0.1, -0.2]])
+    world.step(cmd, 0.05)
+    np.testing.assert_array_equal(world.velocities, cmd)

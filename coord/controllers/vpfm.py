@@ -68,15 +68,12 @@ class VPFMConfig:
 class VPFM(DSController):
     """The paper's controller, batched over all robots (each uses only what it senses)."""
 
-    def start(self, world: World) -> None:
-        self.previous = np.zeros((world.n, 3))
-
     def finish(self, world: World, xi: np.ndarray) -> np.ndarray:
-        """The public code's output stage, when asked for; identity by default."""
+        """The public code's output stage, when asked for; identity by default. Its low-pass
+        filter blends with the robots' current velocities, as the public code does."""
         if self.cfg.code_output_filter:
             xi = limit_speed(xi, np.full(world.n, 0.6), np.full(world.n, 1.5))
-            xi = 0.75 * xi + 0.25 * self.previous
+            xi = 0.75 * xi + 0.25 * world.velocities
         if self.cfg.stop_when_converged:
             xi = np.where(world.converged()[:, None], 0.0, xi)
-        self.previous = xi
         return xi
