@@ -9,7 +9,7 @@ import shapely
 
 from coord.collision import CollisionWorld
 from coord.controllers import (
-    cbf_mpc,  # registers "cbf_mpc"
+    cbf_mpc_nlp,
     known,
     make_controller,
 )
@@ -138,13 +138,13 @@ def test_one_nlp_per_shape_built_once_and_reused():
     ctrl.reset(world, np.random.default_rng(0))
     assert ctrl.built == 2  # two shapes
     solvers = [p.solvers["cold"] for p in ctrl.problems]
-    cached = len(cbf_mpc._CACHE)
+    cached = len(cbf_mpc_nlp._CACHE)
     for k in range(3):
         cmd = ctrl.command(world, 0.1 * k)
         world.step(cmd.velocities, 0.1)
         assert [c["robot"] for c in cmd.info.solver_calls] == [0, 1]
         assert all(c["success"] and c["iterations"] > 0 for c in cmd.info.solver_calls)
-    assert len(cbf_mpc._CACHE) == cached and [p.solvers["cold"] for p in ctrl.problems] == solvers
+    assert len(cbf_mpc_nlp._CACHE) == cached and [p.solvers["cold"] for p in ctrl.problems] == solvers
     ctrl.reset(world, np.random.default_rng(0))
     assert ctrl.built == 0  # the next episode reuses them
 
@@ -249,9 +249,9 @@ def test_the_relaxation_never_removes_the_barrier_inside_the_margin(gap):
 def test_barrier_right_side_inside_the_margin_is_positive_for_any_omega():
     import casadi as ca
     w, h0 = ca.SX.sym("w"), 0.02
-    pos, neg = cbf_mpc.rhs_terms(ca, ca.DM(h0), 0.1)
+    pos, neg = cbf_mpc_nlp.rhs_terms(ca, ca.DM(h0), 0.1)
     rhs = ca.Function("rhs", [w], [0.1 + 0.8 * (w * pos + neg)])
     for omega in (0.0, 1.0, 1.6, 10.0):
         assert float(rhs(omega)) == pytest.approx(0.1 - 0.8 * 0.08)
-    pos, neg = cbf_mpc.rhs_terms(ca, ca.DM(0.5), 0.1)  # outside: omega in [0, 1] relaxes to d_m
+    pos, neg = cbf_mpc_nlp.rhs_terms(ca, ca.DM(0.5), 0.1)  # outside: omega in [0, 1] relaxes to d_m
     assert float(ca.Function("r", [w], [0.1 + 0.8 * (w * pos + neg)])(0.0)) == pytest.approx(0.1)
