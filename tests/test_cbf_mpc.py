@@ -255,3 +255,56 @@ def test_barrier_right_side_inside_the_margin_is_positive_for_any_omega():
         assert float(rhs(omega)) == pytest.approx(0.1 - 0.8 * 0.08)
     pos, neg = cbf_mpc_nlp.rhs_terms(ca, ca.DM(0.5), 0.1)  # outside: omega in [0, 1] relaxes to d_m
     assert float(ca.Function("r", [w], [0.1 + 0.8 * (w * pos + neg)])(0.0)) == pytest.approx(0.1)
+
+
+def _squeezed(gap: float, speed: float) -> World:
+    """A slow square (0.05 m/s) `gap` m from a square predicted to come at it at `speed`."""
+    sq = rectangle(0.4, 0.4)
+    world = World(polygons=[sq, sq], poses=np.array([[0.0, 0.0, 0.0], [-0.4 - gap, 0.0, 0.0]]),
+                  targets=np.array([[-2.0, 0.0, 0.0], [2.0, 0.0, 0.0]]),
+                  v_max=np.array([0.05, 0.8]), omega_max=np.array([0.2, 2.0]),
+                  sensing_radius=np.full(2, 2.0), buffer=np.full(2, 0.1))
+    world.velocities = np.array([[0.0, 0.0, 0.0], [speed, 0.0, 0.0]])
+    world.dt = 0.1
+    return world
+
+
+def test_soft_margin_keeps_a_squeezed_robot_solving_and_it_backs_off():
+    """0.06 m apart (inside the 0.1 m margin), the neighbour closing at 0.15 m/s: no input
+    meets the recovery rows, so the hard NLP fails (and brakes the robot, whose target lies
+    toward the neighbour). With w_soft it stays feasible, reports how far it violated the rows,
+    and backs off at full speed (a smaller violation than standing or advancing)."""
+    world = _squeezed(0.06, 0.15)
+    hard = make_controller("cbf_mpc", FAST)
+    hard.reset(world, np.random.default_rng(0))
+    assert not hard.command(world, 0.0).info.solver_calls[0]["success"]
+    soft = make_controller("cbf_mpc", {**FAST, "w_soft": 1e3})
+    soft.reset(world, np.random.default_rng(0))
+    cmd = soft.command(world, 0.0)
+    call = cmd.info.solver_calls[0]
+    assert call["success"] and call["soft_violation"] > 1e-3
+    assert cmd.velocities[0, 0] == pytest.approx(0.05, abs=2e-3)  # away, at v_max
+
+
+@pytest.mark.parametrize("as_wall", [True, False], ids=["wall", "robot"])
+def test_soft_margin_is_exact_where_the_hard_rows_can_be_met(as_wall):
+    """The L1 penalty is exact: on the block case (always feasible) no row is violated, the
+    first command equals the hard version's to the solver's tolerance, and the closed loops'
+    positions stay together."""
+    firsts, ends = [], []
+    for w_soft in (0.0, 1e3):
+        world = _square_and_block(as_wall)
+        world.dt = 0.1
+        ctrl = make_controller("cbf_mpc", {**FAST, "w_soft": w_soft})
+        ctrl.reset(world, np.random.default_rng(0))
+        for k in range(25):
+            cmd = ctrl.command(world, 0.1 * k)
+            assert all(c["success"] for c in cmd.info.solver_calls)
+            assert max(c.get("soft_violation", 0.0) for c in cmd.info.solver_calls) < 1e-5
+            if k == 0:
+                firsts.append(cmd.velocities)
+            world.step(cmd.velocities, 0.1)
+        ends.append(world.poses)
+    np.testing.assert_allclose(firsts[1], firsts[0], atol=2e-3)
+    # positions stay within 1 cm; orientations (tracked with the weak w_ang) drift further
+    np.testing.assert_allclose(ends[1][:, :2], ends[0][:, :2], atol=1e-2)

@@ -240,6 +240,7 @@ class CBFMPC:
         z = np.asarray(sol["x"]).ravel()
         if any(o is not None for o in owners):  # how far the decay condition was relaxed
             call["slack"] = float(max(0.0, 1.0 - z[prob.w_at:prob.w_at + nc].min()))
+            call["soft_violation"] = float(z[prob.sigma_at:].max())
         self.warm[i] = {"x": z, "lam_x": np.asarray(sol["lam_x"]).ravel(),
                         "lam_g": np.asarray(sol["lam_g"]).ravel(), "owners": owners}
         return z[:3].copy(), call

@@ -9,16 +9,17 @@ Robot i, horizon N, barrier steps k = 1..N_c, inputs u_k = (vx, vy, omega)_k wor
     min  sum_{k=1..N} c_k (w_pos ||p_k - p*||^2 + w_ang (phi_k - phi*)^2)
          + sum_{k=0..N-1} (w_input |u_k|_rho^2 + w_rate |u_k - u_{k-1}|_rho^2)
          + w_relax sum_{k=1..N_c} (omega_k - 1)^2 + w_dual sum (||lam||^2 + ||mu||^2)
+         + w_soft sum_{k=1..N_c} sigma_k
     s.t. x_{k+1} = x_k + dt u_k (Euler, x_0 the current pose; states are variables with these
            equality rows, or eliminated with `shooting = "single"`),
          vx_k^2 + vy_k^2 <= v_max^2 (a row), |omega_k| <= omega_max and |vx|, |vy| <= v_max
            (bounds), omega_k >= 0, and for every active obstacle slot s, own convex piece p and
            k = 1..N_c, with lam (M_p,), mu (M_max,) decision variables of that (s, p, k):
            -b_p^T lam - g_s^T mu - delta_k^T R(theta_k) A_p^T lam
-                 >= d_m + gamma^k (omega_k max(e, 0) + min(e, 0)),  e = h0_{s,p} - d_m,
+                 >= d_m + gamma^k (omega_k max(e, 0) + min(e, 0)) - sigma_k,  e = h0_{s,p} - d_m,
            R(theta_k) A_p^T lam + G_s^T mu = 0,   ||A_p^T lam||^2 <= 1,   lam, mu >= 0,
-where c_k = 1 (c_N = w_terminal), |u|_rho^2 = vx^2 + vy^2 + (rho omega)^2 with rho the robot's
-circumradius (omega as rim speed), phi* = phi_0 + wrap(phi_target - phi_0) (the wrapped
+where sigma_k >= 0 (held at 0, hard rows, unless w_soft > 0), c_k = 1 (c_N = w_terminal),
+|u|_rho^2 = vx^2 + vy^2 + (rho omega)^2 with rho the robot's circumradius (omega as rim speed), phi* = phi_0 + wrap(phi_target - phi_0) (the wrapped
 orientation error is quadratic), {A_p y <= b_p} the robot's piece and {G_s y <= g_s} the
 obstacle's in their body frames (unit rows), (theta_k, delta_k) = (phi_k - phi_s,k,
 R(phi_s,k)^T (t_k - t_s,k)) the robot's step-k pose relative to the obstacle piece's predicted
@@ -76,6 +77,10 @@ class CBFMPCConfig:
     w_rate: float = 0.1  # input rate regularization, u_{-1} the last command
     w_relax: float = 100.0  # penalty on (omega_k - 1)^2 of the relaxation variables (a weak
     # one lets omega_k -> 0, i.e. h_k >= d_m at once: robots then close gaps in one step)
+    w_soft: float = 0.0  # 0: hard barrier rows (a squeezed robot's NLP can be infeasible: it
+    # brakes); > 0: each step's rows may be violated by sigma_k >= 0 at the cost w_soft sigma_k
+    # (an exact L1 penalty: feasible problems keep their solution when w_soft exceeds the
+    # rows' multipliers), so every NLP stays feasible and the robot does its best
     w_dual: float = 1e-2  # regularization ||lam||^2 + ||mu||^2 (curvature for IPOPT; any
     # feasible dual pair still bounds the distance from below, so safety is unaffected)
     barrier: bool = True  # False: no barrier constraints (plain tracking MPC)
@@ -107,7 +112,7 @@ class CBFMPCConfig:
             yield "max_neighbors", f"must be non-negative, got {self.max_neighbors}"
         if not self.w_pos > 0:
             yield "w_pos", f"must be positive, got {self.w_pos}"
-        for name in ("w_ang", "w_terminal", "w_input", "w_rate", "w_relax", "w_dual"):
+        for name in ("w_ang", "w_terminal", "w_input", "w_rate", "w_relax", "w_soft", "w_dual"):
             if not getattr(self, name) >= 0:
                 yield name, f"must be non-negative, got {getattr(self, name)}"
         if self.warm_max_iter < 1:
@@ -144,6 +149,7 @@ class _Problem:
         t0 = time.perf_counter()
         u = ca.SX.sym("u", 3, n)
         w = ca.SX.sym("omega", nc)
+        sigma = ca.SX.sym("sigma", nc)  # soft-margin slack of step k's barrier rows
         x0, tgt, uprev, dt = (ca.SX.sym(s, k) for s, k in
                               (("x0", 3), ("target", 3), ("uprev", 3), ("dt", 1)))
         slot_par = [ca.SX.sym(f"slot{s}", 3 * m_max + 6 + npc) for s in range(ns)]
@@ -168,9 +174,9 @@ class _Problem:
             c = cfg.w_terminal if k == n - 1 else 1.0
             e = x - tgt
             cost += c * (cfg.w_pos * (e[0] ** 2 + e[1] ** 2) + cfg.w_ang * e[2] ** 2)
-        cost += cfg.w_relax * ca.sumsqr(w - 1)
+        cost += cfg.w_relax * ca.sumsqr(w - 1) + cfg.w_soft * ca.sum1(sigma)
         rows = [u[0, :].T ** 2 + u[1, :].T ** 2, *dyn]  # speed rows (n,), dynamics (3n,)
-        # z = [u (3n), x_1..x_n (3n, multiple shooting only), omega (nc), duals]
+        # z = [u (3n), x_1..x_n (3n, multiple shooting only), omega (nc), duals, sigma (nc)]
         self.x_at = 3 * n if multiple else None
         self.w_at = 6 * n if multiple else 3 * n
         duals, self.dual_index = [], {}  # (s, p, k) -> (lam slice, mu slice) in z
@@ -196,7 +202,7 @@ class _Problem:
                     # margin the recovery h_k >= gamma^k h_0 is kept as is (see rhs_terms)
                     pos, neg = rhs_terms(ca, h0[p], cfg.margin)
                     rhs = cfg.margin + cfg.gamma ** k * (w[k - 1] * pos + neg)
-                    rows += [hd - rhs, eq, nrm]
+                    rows += [hd - rhs + sigma[k - 1], eq, nrm]
                     cost += cfg.w_dual * (ca.sumsqr(lam) + ca.sumsqr(mu))
                     self.row_index[s, p, k] = g_at
                     g_at += 4
@@ -204,7 +210,8 @@ class _Problem:
                              self.dual_index[s, npc - 1, nc][1].stop) for s in range(ns)]
         self.slot_g = [slice(self.row_index[s, 0, 1], self.row_index[s, npc - 1, nc] + 4)
                        for s in range(ns)]
-        z = ca.vertcat(ca.vec(u), ca.vec(xvar), w, *duals)
+        self.sigma_at = z_at
+        z = ca.vertcat(ca.vec(u), ca.vec(xvar), w, *duals, sigma)
         par = ca.vertcat(x0, tgt, uprev, dt, *slot_par)
         g = ca.vertcat(*rows)
         self.nz, self.ng, self.np_ = z.numel(), g.numel(), par.numel()
@@ -224,6 +231,8 @@ class _Problem:
         self.lbx, self.ubx = np.zeros(self.nz), np.zeros(self.nz)
         self.lbx[3 * n:self.w_at], self.ubx[3 * n:self.w_at] = -np.inf, np.inf  # states
         self.lbx[self.w_at:self.w_at + nc], self.ubx[self.w_at:self.w_at + nc] = 0.0, np.inf
+        if cfg.w_soft > 0:  # else sigma = 0 is fixed: the barrier rows are hard
+            self.ubx[self.sigma_at:] = np.inf
         self.lbg, self.ubg = np.full(self.ng, -np.inf), np.full(self.ng, np.inf)
         self.lbg[n:g_at0], self.ubg[n:g_at0] = 0.0, 0.0  # dynamics
         self.shift_z = self._shift(n, nc, pieces, z_size=self.nz)
@@ -237,6 +246,7 @@ class _Problem:
         if self.x_at is not None:
             idx[3 * n:6 * n] = 3 * n + idx[:3 * n]
         idx[self.w_at:self.w_at + nc] = self.w_at + np.minimum(np.arange(nc) + 1, nc - 1)
+        idx[self.sigma_at:] = self.sigma_at + np.minimum(np.arange(nc) + 1, nc - 1)
         for (s, p, k), (ls, ms) in self.dual_index.items():
             ls2, ms2 = self.dual_index[s, p, min(k + 1, nc)]
             idx[ls], idx[ms] = np.arange(ls2.start, ls2.stop), np.arange(ms2.start, ms2.stop)
