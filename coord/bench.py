@@ -16,6 +16,7 @@ import numpy as np
 
 from coord import scenario as scenarios
 from coord.controllers import make_controller
+from coord.errors import CoordError
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 # The paper's public code measured on this 2-core machine (FACTS.md), seconds per iteration.
@@ -48,31 +49,52 @@ def time_case(case: Case, method: str = "vpfm", steps: int = 300, seed: int = 0,
     ctrl.reset(world, rng)
     ctrl.command(world, 0.0)  # loads compiled kernels
     times = np.empty(steps)
+    solves: list[float] = []  # per robot solve times of controllers that report them
     for k in range(steps):
         t0 = time.perf_counter()
         cmd = ctrl.command(world, k * sc.dt)
         times[k] = time.perf_counter() - t0
+        solves += [c["solve_s"] for c in cmd.info.solver_calls if "solve_s" in c]
         world.step(cmd.velocities, sc.dt)
     row = {"case": case.name, "method": method, "n_robots": world.n, "steps": steps,
            "tpi_median_s": float(np.median(times)), "tpi_mean_s": float(times.mean()),
            "tpi_p95_s": float(np.percentile(times, 95))}
+    if solves:
+        row["solve_median_s"] = float(np.median(solves))
     if case.name in PAPER_CODE_TPI:
         lo, hi = PAPER_CODE_TPI[case.name]
         row["speedup_vs_paper_code"] = [lo / row["tpi_median_s"], hi / row["tpi_median_s"]]
     return row
 
 
-def run(methods: list[str], steps: int = 300) -> list[dict[str, Any]]:
-    return [time_case(case, m, steps) for m in methods for case in CASES]
+def select_cases(names: list[str] | None) -> tuple[Case, ...]:
+    """The cases of these names (all when None); an unknown name is a CoordError."""
+    if not names:
+        return CASES
+    known = {c.name: c for c in CASES}
+    for name in names:
+        if name not in known:
+            raise CoordError(f"unknown case {name!r}; known: {', '.join(known)}", field="case")
+    return tuple(known[n] for n in dict.fromkeys(names))
+
+
+def run(methods: list[str], steps: int = 300,
+        cases: tuple[Case, ...] = CASES) -> list[dict[str, Any]]:
+    return [time_case(case, m, steps) for m in methods for case in cases]
 
 
 def format_rows(rows: list[dict[str, Any]]) -> str:
     head = f"{'case':<14}{'method':<12}{'N':>5}{'median ms':>11}{'p95 ms':>9}{'ms/robot':>10}"
     lines = [head + "  vs paper's code"]
+    solve_note = any("solve_median_s" in r for r in rows)
     for r in rows:
         vs = r.get("speedup_vs_paper_code")
         lines.append(f"{r['case']:<14}{r['method']:<12}{r['n_robots']:>5}"
                      f"{1e3 * r['tpi_median_s']:>11.3f}{1e3 * r['tpi_p95_s']:>9.3f}"
                      f"{1e3 * r['tpi_median_s'] / r['n_robots']:>10.4f}"
-                     + (f"  {vs[0]:.0f}-{vs[1]:.0f}x faster" if vs else ""))
+                     + (f"  {vs[0]:.0f}-{vs[1]:.0f}x faster" if vs else "")
+                     + (f"  median solve per robot {1e3 * r['solve_median_s']:.1f} ms"
+                        if "solve_median_s" in r else ""))
+    if solve_note:
+        lines.append("(median solve per robot: the median of the per-robot solver calls)")
     return "\n".join(lines)

@@ -61,6 +61,8 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--json", action="store_true", help="one JSON object per case and line")
     b.add_argument("--method", action="append", help="controllers to time (default vpfm)")
     b.add_argument("--steps", type=int, default=300)
+    b.add_argument("--case", action="append", help="cases to run (default: all; "
+                   "antipodal_10, hexagons_19, lattice_50, lattice_100, lattice_200)")
 
     f = sub.add_parser("profile", help="every QP back-end on the same recorded VPFM-QP problems")
     f.add_argument("--json", action="store_true", help="one JSON object per back-end and line")
@@ -186,7 +188,8 @@ def _cmd_bench(a: argparse.Namespace) -> int:
     methods = a.method or ["vpfm"]
     for m in methods:
         base.config_class(m)
-    _print_rows(bench.run(methods, a.steps), a.json, bench.format_rows)
+    cases = bench.select_cases(a.case)
+    _print_rows(bench.run(methods, a.steps, cases), a.json, bench.format_rows)
     return 0
 
 

@@ -265,3 +265,19 @@ def test_sweep_bad_grid_value_names_the_experiment_file(tmp_path: Path, capsys) 
     rc, out, err = call(argv, capsys)
     _assert_user_error(rc, out, err)
     assert argv[1] in err and "grid" in err and "(--set)" not in err
+
+
+def test_bench_runs_the_named_cases_and_reports_solver_times(capsys) -> None:
+    rc, out, err = call(["bench", "--case", "antipodal_10", "--method", "vpfm", "--method",
+                         "cbf_mpc", "--steps", "2", "--json"], capsys)
+    assert rc == 0, err
+    rows = [json.loads(ln) for ln in out.splitlines() if ln.strip()]
+    assert [(r["case"], r["method"]) for r in rows] == [("antipodal_10", "vpfm"),
+                                                        ("antipodal_10", "cbf_mpc")]
+    assert "solve_median_s" not in rows[0]  # VPFM calls no solver
+    assert 0 < rows[1]["solve_median_s"] <= rows[1]["tpi_median_s"]
+
+
+def test_bench_unknown_case_is_one_line_naming_it(capsys) -> None:
+    rc, out, err = call(["bench", "--case", "lattice_7"], capsys)
+    assert rc == 2 and "lattice_7" in err and "antipodal_10" in err and len(err.splitlines()) == 1
