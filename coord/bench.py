@@ -21,6 +21,7 @@ from coord.errors import CoordError
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 # The paper's public code measured on this 2-core machine (FACTS.md), seconds per iteration.
 PAPER_CODE_TPI = {"antipodal_10": (0.24, 0.34), "hexagons_19": (0.55, 0.93)}
+PAPER_CODE_METHODS = ("vpfm", "vpf", "dsm", "safe_hdsm")  # the methods the public code has
 
 
 @dataclass(frozen=True)
@@ -61,7 +62,7 @@ def time_case(case: Case, method: str = "vpfm", steps: int = 300, seed: int = 0,
            "tpi_p95_s": float(np.percentile(times, 95))}
     if solves:
         row["solve_median_s"] = float(np.median(solves))
-    if case.name in PAPER_CODE_TPI:
+    if case.name in PAPER_CODE_TPI and method in PAPER_CODE_METHODS:
         lo, hi = PAPER_CODE_TPI[case.name]
         row["speedup_vs_paper_code"] = [lo / row["tpi_median_s"], hi / row["tpi_median_s"]]
     return row

@@ -203,7 +203,13 @@ def _label(group: dict[str, Any] | None, method: str, key: str | None, dup: bool
     if not dup or group is None:
         return name
     skip = {key, KEY_PARAMS.get(key or "", "")}
-    extras = ", ".join(f"{k}={v}" for k, v in sorted(group["params"].items()) if k not in skip)
+    prefix = f"{method}."  # controller keys: the method is already named
+
+    def item(k: str, v: Any) -> str:
+        k = k.removeprefix(prefix)
+        return k if v is True else f"{k}={v}"
+
+    extras = ", ".join(item(k, v) for k, v in sorted(group["params"].items()) if k not in skip)
     return f"{name} ({extras})" if extras else name
 
 

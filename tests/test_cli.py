@@ -279,5 +279,13 @@ def test_bench_runs_the_named_cases_and_reports_solver_times(capsys) -> None:
 
 
 def test_bench_unknown_case_is_one_line_naming_it(capsys) -> None:
-    rc, out, err = call(["bench", "--case", "lattice_7"], capsys)
+    rc, _, err = call(["bench", "--case", "lattice_7"], capsys)
     assert rc == 2 and "lattice_7" in err and "antipodal_10" in err and len(err.splitlines()) == 1
+
+
+def test_bench_compares_with_the_paper_code_only_the_methods_it_has(capsys) -> None:
+    rc, out, err = call(["bench", "--case", "antipodal_10", "--method", "vpfm", "--method",
+                         "polytopic_vo", "--steps", "2", "--json"], capsys)
+    assert rc == 0, err
+    rows = [json.loads(ln) for ln in out.splitlines() if ln.strip()]
+    assert "speedup_vs_paper_code" in rows[0] and "speedup_vs_paper_code" not in rows[1]

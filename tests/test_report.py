@@ -109,6 +109,13 @@ def test_table2_and_table3(paper: dict) -> None:
     assert [ln.split(" | ")[0] for ln in vp] == ["| VPFM (scene=assembly)",
                                                  "| VPFM (scene=assembly2)"]
     assert "(96.1)" in vp[0] and "(28.0 ± 13.6)" in vp[0]
+    named = group_records(_rows("vpfm", {"accel_max": 10.0, "vpfm.combine": "angle",
+                                         "vpfm.radial_basis": True}, recs)
+                          + _rows("vpfm", {}, recs))
+    labels = [ln.split(" | ")[0] for ln in markdown_table("table3", named, paper, date="x")
+              .splitlines() if ln.startswith("| VPFM")]
+    # the method's own keys lose their prefix, a switch that is on is named alone
+    assert sorted(labels) == ["| VPFM", "| VPFM (accel_max=10.0, combine=angle, radial_basis)"]
     md4 = markdown_table("table4", group_records(
         _rows("vpfm", {"attractors": "dynamic"}, recs)), paper, date="x")
     head4 = next(ln for ln in md4.splitlines() if ln.startswith("| Attractors"))
