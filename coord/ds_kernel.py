@@ -68,9 +68,10 @@ class Switches(NamedTuple):
 
 
 def point_velocities(world: World, prox: Proximity, attractors: np.ndarray,
-                     sw: Switches) -> tuple[np.ndarray, np.ndarray]:
-    """Desired velocity (13) and fusion weight (14) of every control point; points of robots
-    that sense nobody keep their attraction (1) and weight 1 (W = I)."""
+                     sw: Switches) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Desired velocity (13), fusion weight (14) and whether a repulsion acts on it, of every
+    control point; points of robots that sense nobody keep their attraction (1) and weight 1
+    (W = I)."""
     d_hat = np.hypot(world.poses[:, 0] - world.targets[:, 0],
                      world.poses[:, 1] - world.targets[:, 1])  # shared by local communication
     f_max = world.v_max[world.control_owner] if sw.saturate_attraction else np.full(
@@ -96,6 +97,7 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
     weight = np.zeros(n_pts)
     rep = np.zeros((n_pts, 2))
     rep_key = np.full(n_pts, -np.inf)
+    repelled = np.zeros(n_pts, np.bool_)  # the point is in some neighbour's repulsion range
     for r in range(len(point)):
         p, i, k = point[r], robot[r], nbr[r]
         x, y = points[p, 0], points[p, 1]
@@ -134,6 +136,7 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
             reach = repulsion_range(d_hat[k], buffer[k], r_sen[k], beta)  # (11)
             delta = repulsion_strength(d_hat[k], buffer[k], r_sen[k])  # (12)
             s = repulsion_speed(g, delta, r_sen[k], reach)  # (10)
+            repelled[p] = repelled[p] or s > 0.0
             key = s if repulsion_from == 0 else -d
             if key > rep_key[p]:
                 rep_key[p] = key
@@ -168,13 +171,14 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
             g = gamma_buffer(d, buffer[nbr[r]], beta) if distance == 0 else gamma_plain(d)
             g_crit = critical_gamma(d_hat[i], buffer[i], r_sen[i], gamma_crit_lo, gamma_crit_hi)
             s = safety_gain(g, g_crit)
+            repelled[p] = repelled[p] or s > 0.0
             if s > rep_key[p]:
                 rep_key[p] = s
                 rep[p, 0], rep[p, 1] = s * nx, s * ny
     for p in range(n_pts):
         xdot[p, 0] += rep[p, 0]  # (13)
         xdot[p, 1] += rep[p, 1]
-    return xdot, weight
+    return xdot, weight, repelled
 
 
 @numba.njit(cache=True, nogil=True)

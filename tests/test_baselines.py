@@ -27,7 +27,7 @@ def _robot0_points(method: str, world: World, **opts):
     ctrl = make_controller(method, opts)
     ctrl.reset(world, np.random.default_rng(0))
     prox = sense(world)
-    xdot, _ = point_velocities(world, prox, ctrl.attractors, ctrl.switches)
+    xdot, _, _ = point_velocities(world, prox, ctrl.attractors, ctrl.switches)
     f = ctrl.attractors - prox.points
     mine = world.control_owner == 0
     rows = prox.robot == 0

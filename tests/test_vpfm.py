@@ -175,13 +175,33 @@ def test_each_public_code_departure_is_a_switch_that_changes_the_step(option):
     assert np.abs(a - b).max() > 1e-6
 
 
-def test_stop_when_converged_zeroes_only_converged_robots():
-    world = _perturbed_world("scenarios/dense_hexagons.toml", 0.1, 2)
+def _isolated_at_target(world: World) -> World:
+    """Robot 0 moved, with its target, 20 m away from the others and put on its target."""
+    world.targets[0, :2] += 20.0
     world.poses[0] = world.targets[0]
+    return world
+
+
+def test_stop_when_converged_zeroes_only_converged_robots():
+    world = _isolated_at_target(_perturbed_world("scenarios/dense_hexagons.toml", 0.1, 2))
     ctrl = make_controller("vpfm", {"stop_when_converged": True})
     ctrl.reset(world, np.random.default_rng(0))
     v = ctrl.command(world, 0.0).velocities
     assert np.all(v[0] == 0.0) and np.abs(v[1:]).max() > 1e-3
+
+
+def test_stop_when_converged_keeps_a_converged_robot_reactive_under_repulsion():
+    """As the public code: a converged robot stops only while no repulsion acts on it. Robot 1
+    (far from its own target, so repelling over the whole sensing range (11)) put 0.5 m from
+    the converged robot 0 keeps it moving; 4 m away (beyond r_sen = 2 m) robot 0 stops."""
+    world = _isolated_at_target(_perturbed_world("scenarios/dense_hexagons.toml", 0.1, 2))
+    ctrl = make_controller("vpfm", {"stop_when_converged": True})
+    ctrl.reset(world, np.random.default_rng(0))
+    for gap, moving in ((0.5, True), (4.0, False)):
+        world.poses[1] = world.targets[0] + np.array([gap, 0.0, 0.0])
+        v = ctrl.command(world, 0.0).velocities
+        assert ctrl.repelled[0] == moving
+        assert (np.abs(v[0]).max() > 1e-3) == moving
 
 
 def test_angle_combination_equals_the_linear_average_with_one_neighbour():

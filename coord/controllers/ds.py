@@ -35,7 +35,9 @@ class DSController:
 
     def command(self, world: World, t: float) -> Command:
         prox = sense(world)
-        xdot, weight = point_velocities(world, prox, self.attractors, self.switches)  # (1)-(14)
+        xdot, weight, repelled = point_velocities(world, prox, self.attractors,
+                                                  self.switches)  # (1)-(14)
+        self.repelled = np.bincount(world.control_owner, repelled, world.n) > 0  # per robot
         xi = rigid_body_wls(prox.points, world.control_owner, world.poses[:, :2],
                             xdot, weight, world.n)  # (15)-(18)
         return Command(self.finish(world, limit_speed(xi, world.v_max, world.omega_max)))

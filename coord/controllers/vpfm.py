@@ -43,7 +43,8 @@ class VPFMConfig:
     combine: Literal["linear", "angle"] = "linear"  # code: angle-space weighted sum, not (7)
     repulsion_from: Literal["largest", "nearest"] = "largest"  # code: the nearest object only
     code_output_filter: bool = False  # code: clip to 0.6 m/s, 1.5 rad/s, then 0.75 low-pass
-    stop_when_converged: bool = False  # code: converged robots commanded to zero
+    stop_when_converged: bool = False  # code: converged robots on which no repulsion acts
+    # (no control point in a neighbour's repulsion range (11)) commanded to zero
 
     def check(self):
         if not (self.c_n > 0 and self.c_e > 0):
@@ -74,6 +75,6 @@ class VPFM(DSController):
         if self.cfg.code_output_filter:
             xi = limit_speed(xi, np.full(world.n, 0.6), np.full(world.n, 1.5))
             xi = 0.75 * xi + 0.25 * world.velocities
-        if self.cfg.stop_when_converged:
-            xi = np.where(world.converged()[:, None], 0.0, xi)
+        if self.cfg.stop_when_converged:  # as the code: only while no repulsion acts on it
+            xi = np.where((world.converged() & ~self.repelled)[:, None], 0.0, xi)
         return xi

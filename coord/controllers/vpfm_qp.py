@@ -111,7 +111,7 @@ class VPFMQP(VPFM):
         import solvers
 
         prox = sense(world)
-        xdot, weight = point_velocities(world, prox, self.attractors, self.switches)  # (1)-(14)
+        xdot, weight, _ = point_velocities(world, prox, self.attractors, self.switches)  # (1)-(14)
         h, g = wls_system(prox.points, world.control_owner, world.poses[:, :2], xdot, weight,
                           world.n)  # (15)-(18): the least squares as 0.5 x'(2H)x - (2g)'x
         nv = self.n_vars
