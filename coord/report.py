@@ -206,7 +206,8 @@ def _label(group: dict[str, Any] | None, method: str, key: str | None, dup: bool
     prefix = f"{method}."  # controller keys: the method is already named
 
     def item(k: str, v: Any) -> str:
-        k = k.removeprefix(prefix)
+        short = k.removeprefix(prefix)
+        k = short if short not in group["params"] else k  # a scenario key of the same name
         return k if v is True else f"{k}={v}"
 
     extras = ", ".join(item(k, v) for k, v in sorted(group["params"].items()) if k not in skip)

@@ -32,7 +32,7 @@ class Common:
     tol_pos: float            # convergence tolerance on position [m] (paper 0.05)
     tol_ang: float            # convergence tolerance on orientation [rad] (paper 0.05)
     edge_points: str | float  # control points on edges: "none", "midpoints" or a spacing [m]
-    # Acceleration limits of every robot (inf: none). The paper states none; its public code
+    # Acceleration limits of every robot ("none": no limit). The paper states none; its code
     # limits |dv| <= 10 m/s^2 dt and |d omega| <= 10 rad/s^2 dt after the speed limits.
     accel_max: float | Literal["none"]  # linear [m/s^2]
     alpha_max: float | Literal["none"]  # angular [rad/s^2]

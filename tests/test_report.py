@@ -116,6 +116,11 @@ def test_table2_and_table3(paper: dict) -> None:
               .splitlines() if ln.startswith("| VPFM")]
     # the method's own keys lose their prefix, a switch that is on is named alone
     assert sorted(labels) == ["| VPFM", "| VPFM (accel_max=10.0, combine=angle, radial_basis)"]
+    clash = group_records(_rows("cbf_mpc", {"dt": 0.05, "cbf_mpc.dt": 0.1}, recs)
+                          + _rows("cbf_mpc", {}, recs))
+    label = next(ln for ln in markdown_table("table3", clash, paper, date="x").splitlines()
+                 if "CBF-MPC (" in ln).split(" | ")[0]
+    assert label.endswith("(cbf_mpc.dt=0.1, dt=0.05)")  # a scenario key of that name: kept
     md4 = markdown_table("table4", group_records(
         _rows("vpfm", {"attractors": "dynamic"}, recs)), paper, date="x")
     head4 = next(ln for ln in md4.splitlines() if ln.startswith("| Attractors"))

@@ -190,6 +190,14 @@ def test_stop_when_converged_zeroes_only_converged_robots():
     assert np.all(v[0] == 0.0) and np.abs(v[1:]).max() > 1e-3
 
 
+def test_vpfm_qp_inherits_the_stop_when_converged_stage():
+    world = _isolated_at_target(_perturbed_world("scenarios/dense_hexagons.toml", 0.1, 2))
+    ctrl = make_controller("vpfm_qp", {"stop_when_converged": True})
+    ctrl.reset(world, np.random.default_rng(0))
+    v = ctrl.command(world, 0.0).velocities
+    assert not ctrl.repelled[0] and np.all(v[0] == 0.0) and np.abs(v[1:]).max() > 1e-3
+
+
 def test_stop_when_converged_keeps_a_converged_robot_reactive_under_repulsion():
     """As the public code: a converged robot stops only while no repulsion acts on it. Robot 1
     (far from its own target, so repelling over the whole sensing range (11)) put 0.5 m from

@@ -29,7 +29,8 @@ h0 >= d_m (the right side stays >= d_m); a pair already inside the margin must m
 it at the rate gamma, unrelaxed (an omega_k > 1 there would let the right side reach 0, a row
 that lam = mu = 0 satisfy: no barrier at all; see `rhs_terms`). The left side of the first row is the
 dual objective of the distance program (see `cbf_mpc_dual`): for any feasible (lam, mu) it is
-a lower bound of the distance at step k, so the barrier holds for the true distance.
+a lower bound of the distance at step k, so the barrier (with sigma_k = 0) holds for the true
+distance.
 
 Built once per (shape, slot layout, config) as a casadi SX `nlpsol` and cached per process;
 `coord.controllers.cbf_mpc` fills its parameters and bounds each step.
@@ -79,8 +80,9 @@ class CBFMPCConfig:
     # one lets omega_k -> 0, i.e. h_k >= d_m at once: robots then close gaps in one step)
     w_soft: float = 0.0  # 0: hard barrier rows (a squeezed robot's NLP can be infeasible: it
     # brakes); > 0: each step's rows may be violated by sigma_k >= 0 at the cost w_soft sigma_k
-    # (an exact L1 penalty: feasible problems keep their solution when w_soft exceeds the
-    # rows' multipliers), so every NLP stays feasible and the robot does its best
+    # (an exact L1 penalty: feasible problems keep their solution when w_soft exceeds the sum
+    # of step k's row multipliers), so every NLP stays feasible and the robot does its best;
+    # a plan with sigma_k > 0 no longer bounds the distance by the barrier
     w_dual: float = 1e-2  # regularization ||lam||^2 + ||mu||^2 (curvature for IPOPT; any
     # feasible dual pair still bounds the distance from below, so safety is unaffected)
     barrier: bool = True  # False: no barrier constraints (plain tracking MPC)

@@ -33,11 +33,16 @@ class DSController:
     def start(self, world: World) -> None:
         """Per-episode state of an output stage (none by default)."""
 
+    def point_velocities(self, world: World, prox) -> tuple[np.ndarray, np.ndarray]:
+        """Desired velocity and weight of every control point (1)-(14); records per robot in
+        `self.repelled` whether a repulsion acts on one of its points (for output stages)."""
+        xdot, weight, repelled = point_velocities(world, prox, self.attractors, self.switches)
+        self.repelled = np.bincount(world.control_owner, repelled, world.n) > 0
+        return xdot, weight
+
     def command(self, world: World, t: float) -> Command:
         prox = sense(world)
-        xdot, weight, repelled = point_velocities(world, prox, self.attractors,
-                                                  self.switches)  # (1)-(14)
-        self.repelled = np.bincount(world.control_owner, repelled, world.n) > 0  # per robot
+        xdot, weight = self.point_velocities(world, prox)  # (1)-(14)
         xi = rigid_body_wls(prox.points, world.control_owner, world.poses[:, :2],
                             xdot, weight, world.n)  # (15)-(18)
         return Command(self.finish(world, limit_speed(xi, world.v_max, world.omega_max)))

@@ -35,7 +35,6 @@ import numpy as np
 from coord.collision import CollisionWorld
 from coord.controllers.base import Command, StepInfo, register
 from coord.controllers.vpfm import VPFM, VPFMConfig
-from coord.ds_kernel import point_velocities
 from coord.fields import wls_system
 from coord.proximity import Proximity, point_pairs, sense
 from coord.world import World, limit_speed
@@ -111,7 +110,7 @@ class VPFMQP(VPFM):
         import solvers
 
         prox = sense(world)
-        xdot, weight, _ = point_velocities(world, prox, self.attractors, self.switches)  # (1)-(14)
+        xdot, weight = self.point_velocities(world, prox)  # (1)-(14)
         h, g = wls_system(prox.points, world.control_owner, world.poses[:, :2], xdot, weight,
                           world.n)  # (15)-(18): the least squares as 0.5 x'(2H)x - (2g)'x
         nv = self.n_vars
