@@ -92,15 +92,20 @@ def package_versions() -> dict[str, str | None]:
 
 
 def git_revision(directory: Path | None = None) -> str | None:
-    """``git rev-parse HEAD`` in ``directory`` (default: this package's); None on any failure."""
+    """``git rev-parse HEAD`` in ``directory`` (default: this package's), with ``+dirty``
+    appended when tracked code (``coord/``, ``solvers/``) differs from it; None on any failure."""
     cwd = directory or Path(__file__).resolve().parent
     try:
         res = subprocess.run(["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True,
                              text=True, timeout=10, check=False)
+        rev = res.stdout.strip()
+        if res.returncode != 0 or not rev:
+            return None
+        diff = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", ":/coord", ":/solvers"],
+                              cwd=cwd, capture_output=True, timeout=10, check=False)
     except (OSError, subprocess.SubprocessError):
         return None
-    rev = res.stdout.strip()
-    return rev if res.returncode == 0 and rev else None
+    return rev + "+dirty" if diff.returncode == 1 else rev
 
 
 def _table_info(conn: sqlite3.Connection) -> list[tuple[Any, ...]]:

@@ -68,9 +68,34 @@ def test_round_trip(tmp_path: Path) -> None:
 
 def test_git_revision(tmp_path: Path) -> None:
     rev = git_revision()
-    assert rev is None or (len(rev) == 40 and all(c in "0123456789abcdef" for c in rev))
+    assert rev is None or (len(rev.removesuffix("+dirty")) == 40
+                           and all(c in "0123456789abcdef" for c in rev.removesuffix("+dirty")))
     assert git_revision(tmp_path) is None
     assert git_revision(tmp_path / "does-not-exist") is None
+
+
+def test_git_revision_marks_uncommitted_code(tmp_path: Path) -> None:
+    import shutil
+
+    if shutil.which("git") is None:
+        pytest.skip("git is not installed")
+
+    def git(*args: str) -> None:
+        subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *args],
+                       cwd=tmp_path, check=True, capture_output=True)
+
+    (tmp_path / "coord").mkdir()
+    (tmp_path / "coord" / "a.py").write_text("x = 1\n")
+    (tmp_path / "results.txt").write_text("1\n")
+    git("init", "-q")
+    git("add", ".")
+    git("commit", "-qm", "c")
+    clean = git_revision(tmp_path / "coord")
+    assert clean is not None and len(clean) == 40
+    (tmp_path / "results.txt").write_text("2\n")  # results are not code
+    assert git_revision(tmp_path / "coord") == clean
+    (tmp_path / "coord" / "a.py").write_text("x = 2\n")
+    assert git_revision(tmp_path / "coord") == clean + "+dirty"
 
 
 def test_resume_semantics(tmp_path: Path) -> None:
