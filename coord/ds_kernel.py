@@ -38,8 +38,10 @@ _MIN_DISTANCE = 1e-9  # d = 0 is a collision (paper Sec. III-D); keeps Gamma - 1
 COMBINE = {"linear": 0, "angle": 1, "product": 2}  # product: M = prod_k M_k(w_k) of ref. [23]
 # which neighbour's repulsion a control point takes
 REPULSION_FROM = {"largest": 0, "nearest": 1}
-# what part of the neighbour's point velocity enters (2); "none" treats neighbours as static
-NEIGHBOR_VELOCITY = {"full": 0, "approaching_normal": 1, "none": 2}
+# what part of the neighbour's point velocity enters (2); "none" treats neighbours as static;
+# "code": the public code's one velocity per point shared by all neighbours (`_code_velocity`)
+NEIGHBOR_VELOCITY = {"full": 0, "approaching_normal": 1, "none": 2, "code": 3}
+_CODE_NORMAL_GAIN = 1.3  # the public code's gain on a neighbour's approaching normal speed
 # the distance function Gamma_k(d)
 DISTANCE = {"buffer": 0, "plain": 1}
 # the repulsive term added to the attraction (13)
@@ -58,7 +60,7 @@ class Switches(NamedTuple):
     beta: float = 0.01
     no_tail_effect: bool = False   # lambda_n = 1 where the point moves away from the neighbour
     modulation_cutoff: float = np.inf  # modulate only from rows with Gamma < cutoff
-    radial_basis: bool = False     # tangent of E from the radial direction x - x_k,ref
+    radial_basis: bool = False     # E = [radial direction from x_k,ref, surface tangent]
     neighbor_velocity: int = 0     # NEIGHBOR_VELOCITY
     combine: int = 0               # COMBINE
     repulsion_from: int = 0        # REPULSION_FROM
@@ -98,6 +100,10 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
     rep = np.zeros((n_pts, 2))
     rep_key = np.full(n_pts, -np.inf)
     repelled = np.zeros(n_pts, np.bool_)  # the point is in some neighbour's repulsion range
+    shared = np.zeros((n_pts, 2))  # "code": the one neighbour velocity of each point
+    if modulation and neighbor_velocity == 3:
+        _code_velocity(points, point, nbr, dist, normal, poses, vel, buffer, r_sen, robot,
+                       distance, beta, cutoff, shared)
     for r in range(len(point)):
         p, i, k = point[r], robot[r], nbr[r]
         x, y = points[p, 0], points[p, 1]
@@ -115,23 +121,29 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
                 ux, uy = s * nx, s * ny
             elif neighbor_velocity == 2:
                 ux, uy = 0.0, 0.0
+            elif neighbor_velocity == 3:
+                ux, uy = shared[p, 0], shared[p, 1]
             lam_n, lam_e = eigenvalues(g, c_n, c_e)  # (6)
-            if no_tail_effect and (fx - ux) * nx + (fy - uy) * ny > 0.0:
-                lam_n = 1.0
             ex, ey = -ny, nx  # (5)
+            cx, cy = nx, ny  # the compressed direction of E
             if radial_basis:
                 norm = max(np.hypot(ox, oy), 1e-12)
-                ex, ey = -oy / norm, ox / norm
-            vx, vy = modulated_attraction(fx, fy, ux, uy, nx, ny, ex, ey, lam_n, lam_e)  # (2)
+                if abs(ox * nx + oy * ny) > 1e-6 * norm:  # else E is singular: keep [n e]
+                    cx, cy = ox / norm, oy / norm
+            if no_tail_effect and ((fx - ux) * ey - (fy - uy) * ex) / (cx * ey - cy * ex) > 0.0:
+                lam_n = 1.0  # the relative velocity's coordinate along E's first column > 0
+            vx, vy = modulated_attraction(fx, fy, ux, uy, cx, cy, ex, ey, lam_n, lam_e)  # (2)
             w_sum[p] += w
             if combine == 2:
                 pass  # combined after this loop, per point
             elif combine == 0:  # (7)
                 acc[p, 0] += w * vx
                 acc[p, 1] += w * vy
-            else:
-                acc[p, 0] += w * np.arctan2(fx * vy - fy * vx, fx * vx + fy * vy)
-                acc[p, 1] += w * np.hypot(vx, vy)
+            else:  # angles of the modulated relative velocities from f - u (u: "code" only)
+                bx, by = fx - shared[p, 0], fy - shared[p, 1]
+                rx, ry = vx - shared[p, 0], vy - shared[p, 1]
+                acc[p, 0] += w * np.arctan2(bx * ry - by * rx, bx * rx + by * ry)
+                acc[p, 1] += w * np.hypot(rx, ry)
         if repulsion == 1:
             reach = repulsion_range(d_hat[k], buffer[k], r_sen[k], beta)  # (11)
             delta = repulsion_strength(d_hat[k], buffer[k], r_sen[k])  # (12)
@@ -154,9 +166,11 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
                 vx, vy = acc[p, 0] / w_sum[p], acc[p, 1] / w_sum[p]
             else:
                 a, mag = acc[p, 0] / w_sum[p], acc[p, 1] / w_sum[p]
-                fn = max(np.hypot(vx, vy), 1e-12)
+                bx, by = f[p, 0] - shared[p, 0], f[p, 1] - shared[p, 1]
+                bn = max(np.hypot(bx, by), 1e-12)
                 c, s = np.cos(a), np.sin(a)
-                vx, vy = mag * (c * f[p, 0] - s * f[p, 1]) / fn, mag * (s * f[p, 0] + c * f[p, 1]) / fn
+                vx = mag * (c * bx - s * by) / bn + shared[p, 0]
+                vy = mag * (s * bx + c * by) / bn + shared[p, 1]
         xdot[p, 0], xdot[p, 1] = vx, vy
         if weight[p] == 0.0:
             weight[p] = 1.0
@@ -179,6 +193,33 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
         xdot[p, 0] += rep[p, 0]  # (13)
         xdot[p, 1] += rep[p, 1]
     return xdot, weight, repelled
+
+
+@numba.njit(cache=True, nogil=True)
+def _code_velocity(points, point, nbr, dist, normal, poses, vel, buffer, r_sen, robot, distance,
+                   beta, cutoff, out):  # pragma: no cover
+    """The public code's neighbour velocity in (2): one per control point, the mean over the
+    modulating neighbours (Gamma < cutoff) with the weights (8) of e^-(Gamma-1) (1.3 x the
+    approaching normal part of R_k's linear velocity + omega_k x (x - x_k,ref)). Into out."""
+    w_sum = np.zeros(len(points))
+    for r in range(len(point)):
+        p, k = point[r], nbr[r]
+        d = max(dist[r], _MIN_DISTANCE)
+        g = gamma_buffer(d, buffer[k], beta) if distance == 0 else gamma_plain(d)  # (9)
+        if not g < cutoff:
+            continue
+        nx, ny = normal[r, 0], normal[r, 1]
+        s = _CODE_NORMAL_GAIN * max(vel[k, 0] * nx + vel[k, 1] * ny, 0.0)
+        ox, oy = points[p, 0] - poses[k, 0], points[p, 1] - poses[k, 1]
+        fade = np.exp(1.0 - max(g, 1.0))
+        w = dynamic_weight(g, r_sen[robot[r]])  # (8)
+        out[p, 0] += w * fade * (s * nx - vel[k, 2] * oy)
+        out[p, 1] += w * fade * (s * ny + vel[k, 2] * ox)
+        w_sum[p] += w
+    for p in range(len(points)):
+        if w_sum[p] > 0.0:
+            out[p, 0] /= w_sum[p]
+            out[p, 1] /= w_sum[p]
 
 
 @numba.njit(cache=True, nogil=True)

@@ -9,7 +9,10 @@ import shapely
 from coord import fields
 from coord import scenario as scenarios
 from coord.controllers import make_controller
+from coord.ds_kernel import point_velocities
 from coord.geometry import control_points, transform
+from coord.geometry import rectangle as geometry_rectangle
+from coord.proximity import sense
 from coord.world import World
 
 
@@ -161,7 +164,7 @@ def test_wls_recovers_a_rigid_motion_exactly():
 
 @pytest.mark.parametrize("option", [
     {"no_tail_effect": True}, {"modulation_cutoff": 1.5}, {"radial_basis": True},
-    {"neighbor_velocity": "approaching_normal"}, {"combine": "angle"},
+    {"neighbor_velocity": "approaching_normal"}, {"neighbor_velocity": "code"}, {"combine": "angle"},
     {"repulsion_from": "nearest"}, {"code_output_filter": True}, {"repulsion": False},
 ])
 def test_each_public_code_departure_is_a_switch_that_changes_the_step(option):
@@ -234,3 +237,55 @@ def test_unknown_option_and_bad_value_are_clear_errors():
         make_controller("vpfm", {"beta": -1.0})
     with pytest.raises(CoordError, match="known: .*vpfm"):
         make_controller("vfpm")
+
+
+def _offset_pair() -> World:
+    """Robot 0 (a square) left of a tall static neighbour whose centre is higher: at robot 0's
+    upper right corner the neighbour's normal (-1, 0) and its radial direction differ."""
+    poses = np.array([[0.0, 0.0, 0.0], [0.7, 0.6, 0.0]])
+    return World(polygons=[geometry_rectangle(0.4, 0.4), geometry_rectangle(0.4, 1.6)], poses=poses, targets=poses.copy(), v_max=np.full(2, 1.0),
+                 omega_max=np.full(2, 1.0), sensing_radius=np.full(2, 2.0),
+                 buffer=np.full(2, 0.15))
+
+
+@pytest.mark.parametrize("along", ["tangent", "radial"])
+def test_radial_basis_compresses_the_radial_direction_and_stretches_the_tangent(along):
+    """The public code's E = [r, t]: r from R_k's reference point to x, t tangent to R_k's
+    surface; a velocity along t is scaled by lambda_e, one along r by lambda_n (6)."""
+    world = _offset_pair()
+    ctrl = make_controller("vpfm", {"radial_basis": True, "repulsion": False})
+    prox = sense(world)
+    p = int(np.argmax((prox.points[:, 0] + prox.points[:, 1]) * (world.control_owner == 0)))
+    row = int(np.flatnonzero(prox.point == p)[0])
+    x, n = prox.points[p], prox.normal[row]
+    r = (x - world.poses[1, :2]) / np.linalg.norm(x - world.poses[1, :2])
+    assert abs(n @ r) < 0.8  # the two directions differ
+    direction = np.array([-n[1], n[0]]) if along == "tangent" else r
+    attractors = prox.points.copy()
+    attractors[p] += 0.5 * direction
+    xdot, _, _ = point_velocities(world, prox, attractors, ctrl.switches)
+    g = fields.gamma_buffer(prox.distance[row], 0.15, 0.01)  # (9)
+    lam_n, lam_e = fields.eigenvalues(g, 1.0, 1.0)  # (6)
+    scale = lam_e if along == "tangent" else lam_n
+    np.testing.assert_allclose(xdot[p], scale * 0.5 * direction, atol=1e-12)
+
+
+def test_code_neighbor_velocity_is_the_faded_approaching_normal_plus_rotation():
+    """neighbor_velocity="code": u = e^-(Gamma-1) (1.3 (v_k . n)^+ n + omega_k x (x - x_k,ref));
+    with f = 0 (x at its attractor) the modulated attraction (2) is (I - M) u."""
+    world = _offset_pair()
+    world.velocities[1] = [-0.3, 0.1, 0.2]  # approaching robot 0 along its normal, turning
+    ctrl = make_controller("vpfm", {"neighbor_velocity": "code", "repulsion": False})
+    prox = sense(world)
+    p = int(np.argmax((prox.points[:, 0] + prox.points[:, 1]) * (world.control_owner == 0)))
+    row = int(np.flatnonzero(prox.point == p)[0])
+    x, n = prox.points[p], prox.normal[row]
+    g = fields.gamma_buffer(prox.distance[row], 0.15, 0.01)  # (9)
+    o = x - world.poses[1, :2]
+    u = np.exp(1 - g) * (1.3 * max(world.velocities[1, :2] @ n, 0) * n
+                         + 0.2 * np.array([-o[1], o[0]]))
+    e = np.array([-n[1], n[0]])
+    lam_n, lam_e = fields.eigenvalues(g, 1.0, 1.0)  # (6)
+    expected = (1 - lam_n) * (u @ n) * n + (1 - lam_e) * (u @ e) * e
+    xdot, _, _ = point_velocities(world, prox, prox.points.copy(), ctrl.switches)
+    np.testing.assert_allclose(xdot[p], expected, atol=1e-12)

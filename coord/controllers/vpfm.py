@@ -38,8 +38,11 @@ class VPFMConfig:
     # --- departures of the paper's public code (FACTS.md), each off by default ---
     no_tail_effect: bool = False  # lambda_n = 1 where the point moves away from R_k
     modulation_cutoff: float | None = None  # code: 1.5, modulate only from R_k with Gamma < it
-    radial_basis: bool = False  # code: tangent of E from the radial direction x - x_k,ref
-    neighbor_velocity: Literal["full", "approaching_normal"] = "full"  # code: approaching normal part
+    radial_basis: bool = False  # code: E = [radial direction from x_k,ref to x, surface tangent]
+    # code ("code"): one neighbour velocity per point, weighted over the modulating neighbours,
+    # 1.3 e^-(Gamma-1) x the approaching normal part of the linear velocity plus e^-(Gamma-1) x
+    # the rotational part; "approaching_normal": each neighbour's point velocity's normal part
+    neighbor_velocity: Literal["full", "approaching_normal", "code"] = "full"
     combine: Literal["linear", "angle"] = "linear"  # code: angle-space weighted sum, not (7)
     repulsion_from: Literal["largest", "nearest"] = "largest"  # code: the nearest object only
     code_output_filter: bool = False  # code: clip to 0.6 m/s, 1.5 rad/s, then 0.75 low-pass
