@@ -15,6 +15,8 @@ import numpy as np
 
 from coord.fields import (
     attraction,
+    code_safety_gain,
+    code_safety_range,
     critical_gamma,
     dynamic_weight,
     eigenvalues,
@@ -44,8 +46,8 @@ NEIGHBOR_VELOCITY = {"full": 0, "approaching_normal": 1, "none": 2, "code": 3}
 _CODE_NORMAL_GAIN = 1.3  # the public code's gain on a neighbour's approaching normal speed
 # the distance function Gamma_k(d)
 DISTANCE = {"buffer": 0, "plain": 1}
-# the repulsive term added to the attraction (13)
-REPULSION = {"none": 0, "regulated": 1, "safety": 2}
+# the repulsive term added to the attraction (13); "code_safety": the public code's Safe-HDSM
+REPULSION = {"none": 0, "regulated": 1, "safety": 2, "code_safety": 3}
 
 
 class Switches(NamedTuple):
@@ -189,6 +191,17 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
             if s > rep_key[p]:
                 rep_key[p] = s
                 rep[p, 0], rep[p, 1] = s * nx, s * ny
+    if repulsion == 3:  # the public code's Safe-HDSM: from the nearest neighbour, approaching or not
+        for r in range(len(point)):
+            p, i = point[r], robot[r]
+            d = max(dist[r], _MIN_DISTANCE)
+            if -d <= rep_key[p]:
+                continue
+            rep_key[p] = -d
+            g = gamma_buffer(d, buffer[nbr[r]], beta) if distance == 0 else gamma_plain(d)
+            s = code_safety_gain(g, code_safety_range(d_hat[i], r_sen[i]))
+            repelled[p] = s > 0.0
+            rep[p, 0], rep[p, 1] = s * normal[r, 0], s * normal[r, 1]
     for p in range(n_pts):
         xdot[p, 0] += rep[p, 0]  # (13)
         xdot[p, 1] += rep[p, 1]

@@ -146,6 +146,21 @@ def safety_gain(gamma: float, gamma_crit: float) -> float:
     return 1.0 / ((gamma_crit - 1.0) * (gamma - 1.0)) if gamma < gamma_crit else 0.0
 
 
+@jit
+def code_safety_range(d_hat_ref: float, r_sen: float) -> float:
+    """The public code's Safe-HDSM range (a Gamma) of the receiving robot: r_sen + 1 from r_sen + 1
+    metres of its goal on, shrinking linearly to 1 at 0.05 m (its convergence threshold)."""
+    g_max = r_sen + 1.0
+    return 1.0 + (d_hat_ref - 0.05) * (g_max - 1.0) / g_max if d_hat_ref < g_max else g_max
+
+
+@jit
+def code_safety_gain(gamma: float, gamma_range: float) -> float:
+    """The public code's Safe-HDSM repulsion 0.3 / ((range - 1)(Gamma - 1)) inside its range,
+    zero outside (then also where the range has shrunk below 1, next to the goal)."""
+    return 0.3 / ((gamma_range - 1.0) * (gamma - 1.0)) if gamma <= gamma_range else 0.0
+
+
 @numba.njit(cache=True, nogil=True)
 def obstacle_weights(gammas: np.ndarray) -> np.ndarray:
     """DSM's multi-obstacle weights w_k = prod_{i != k} (Gamma_i - 1) / ((Gamma_k - 1) +

@@ -66,6 +66,22 @@ def test_safe_hdsm_repulsion_switches_on_only_when_approaching(goal_x, approachi
         np.testing.assert_array_equal(safe, dsm)
 
 
+@pytest.mark.parametrize("goal_x", [3.0, -3.0, 0.02])
+def test_safe_hdsm_code_safety_is_the_nearest_neighbours_regulated_push(goal_x):
+    """safety = "code": 0.3 / ((range - 1)(Gamma - 1)) along the nearest neighbour's normal,
+    approaching or not, within the receiver's range 1 + (d_goal - 0.05) r_sen / (r_sen + 1)
+    (r_sen = 2); none at all 0.02 m from the goal, where the range is below 1."""
+    world = _pair(0.05, goal_x)
+    safe, *_ = _robot0_points("safe_hdsm", world, safety="code")
+    dsm, f, n, d = _robot0_points("dsm", world)
+    d_goal = abs(goal_x)
+    reach = 1 + (d_goal - 0.05) * 2 / 3 if d_goal < 3 else 3.0
+    g = np.where(d < 0.15, 0.01 * d + 1, d - 0.99 * 0.15 + 1)  # (9)
+    gain = np.where(g <= reach, 0.3 / ((reach - 1) * (g - 1)), 0.0) if reach > 1 else 0.0 * g
+    np.testing.assert_allclose(safe - dsm, gain[:, None] * n, atol=1e-12)
+    assert (np.abs(safe - dsm).max() > 0.05) == (goal_x != 0.02)
+
+
 def test_converged_dsm_and_safe_hdsm_robots_are_static_and_non_reactive():
     world = _pair(0.05, 0.0)  # robot 0 at its goal, the neighbour moving at it
     world.targets[0] = world.poses[0]

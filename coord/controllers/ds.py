@@ -7,6 +7,8 @@ sense neighbours -> per control point velocity and weight (`coord.ds_kernel`, eq
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from coord.controllers.base import Command
@@ -14,6 +16,35 @@ from coord.ds_kernel import Switches, point_velocities
 from coord.fields import rigid_body_wls
 from coord.proximity import sense
 from coord.world import World, limit_speed
+
+
+@dataclass(frozen=True)
+class CodeOutput:
+    """The public code's output stage, which all four of its methods share (FACTS.md); off by
+    default."""
+
+    code_output_filter: bool = False  # code: clip to 0.6 m/s, 1.5 rad/s, then 0.75 low-pass
+    stop_when_converged: bool = False  # code: converged robots on which no repulsion acts
+    # (no control point in a neighbour's repulsion or safety range) commanded to zero
+
+
+@dataclass(frozen=True)
+class CodeModulation:
+    """The public code's modulation (its LASA library), for the methods that modulate; off by
+    default."""
+
+    no_tail_effect: bool = False  # lambda_n = 1 where the point moves away from R_k
+    modulation_cutoff: float | None = None  # code: 1.5, modulate only from R_k with Gamma < it
+    radial_basis: bool = False  # code: E = [radial direction from x_k,ref to x, surface tangent]
+
+    def modulation_problems(self):
+        if self.modulation_cutoff is not None and not self.modulation_cutoff > 1:
+            yield "modulation_cutoff", f"must exceed 1, got {self.modulation_cutoff}"
+
+    def modulation_switches(self) -> dict:
+        cutoff = np.inf if self.modulation_cutoff is None else self.modulation_cutoff
+        return dict(no_tail_effect=self.no_tail_effect, modulation_cutoff=cutoff,
+                    radial_basis=self.radial_basis)
 
 
 class DSController:
@@ -48,4 +79,11 @@ class DSController:
         return Command(self.finish(world, limit_speed(xi, world.v_max, world.omega_max)))
 
     def finish(self, world: World, xi: np.ndarray) -> np.ndarray:
+        """The public code's output stage (`CodeOutput`), when asked for; identity by default.
+        Its low-pass filter blends with the robots' current velocities, as the code does."""
+        if self.cfg.code_output_filter:
+            xi = limit_speed(xi, np.full(world.n, 0.6), np.full(world.n, 1.5))
+            xi = 0.75 * xi + 0.25 * world.velocities
+        if self.cfg.stop_when_converged:  # as the code: only while no repulsion acts on it
+            xi = np.where((world.converged() & ~self.repelled)[:, None], 0.0, xi)
         return xi

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from coord.controllers.base import register
-from coord.controllers.ds import DSController
+from coord.controllers.ds import CodeModulation, CodeOutput, DSController
 from coord.ds_kernel import (
     COMBINE,
     DISTANCE,
@@ -25,27 +25,32 @@ from coord.ds_kernel import (
 
 
 @dataclass(frozen=True)
-class DSMConfig:
+class DSMConfig(CodeModulation, CodeOutput):
     c_n: float = 1.0  # lambda_n = 1 - c_n / Gamma, ref. [23]
     c_e: float = 1.0  # lambda_e = 1 + c_e / Gamma, ref. [23]
     # [24][25]'s distance function is not given in the paper; like the public code we use the
     # buffered Gamma (9) for every method; "plain": Gamma = d + 1, the textbook form of [23]
     distance: Literal["buffer", "plain"] = "buffer"
     beta: float = 0.01  # used only with distance = "buffer"
-    neighbor_velocity: Literal["none", "full", "approaching_normal"] = "none"  # moving: (2)
+    neighbor_velocity: Literal["none", "full", "approaching_normal", "code"] = "none"  # (2)
     saturate_attraction: bool = False  # clip f (1) to v_max before modulation
-    combine: Literal["product", "linear"] = "product"  # [23]'s product of weighted modulations;
-    # "linear": VPFM's weighted average (7)(8)
+    combine: Literal["product", "linear", "angle"] = "product"  # [23]'s product of weighted
+    # modulations; "linear": VPFM's weighted average (7)(8); "angle": the public code's
 
     def check(self):
         if not (self.c_n > 0 and self.c_e > 0):
             yield "c_n", "c_n and c_e must be positive"
         if not self.beta > 0:
             yield "beta", f"must be positive, got {self.beta}"
+        yield from self.modulation_problems()
+        code = self.no_tail_effect or self.radial_basis or self.neighbor_velocity == "code"
+        if self.combine == "product" and code:
+            yield "combine", ("no_tail_effect, radial_basis and neighbor_velocity = 'code' "
+                              "need combine = 'linear' or 'angle'")
 
     def switches(self, repulsion: str = "none") -> Switches:
         return Switches(repulsion=REPULSION[repulsion], distance=DISTANCE[self.distance],
-                        c_n=self.c_n, c_e=self.c_e, beta=self.beta,
+                        c_n=self.c_n, c_e=self.c_e, beta=self.beta, **self.modulation_switches(),
                         neighbor_velocity=NEIGHBOR_VELOCITY[self.neighbor_velocity],
                         combine=COMBINE[self.combine],
                         saturate_attraction=self.saturate_attraction)

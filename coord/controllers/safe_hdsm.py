@@ -7,11 +7,16 @@ the critical range Gamma < Gamma_crit gets a repulsion along the normal with gai
 lies in [1.1, 1.3], regulated on the receiving side by the robot's own distance to its goal.
 There is no attractor-repulsor coupling: a converged robot does not move, so it gets no
 safety velocity and stays non-reactive.
+
+`safety = "code"` is the paper's public code's version instead: from the nearest neighbour
+only, whether approaching or not, gain 0.3 / ((range - 1)(Gamma - 1)) inside a range of
+Gamma < r_sen + 1 that shrinks to 1 as the receiving robot nears its goal.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 from coord.controllers.base import register
 from coord.controllers.ds import DSController
@@ -23,6 +28,7 @@ from coord.ds_kernel import Switches
 class SafeHDSMConfig(DSMConfig):
     gamma_crit_near: float = 1.1  # critical Gamma within the buffer of the robot's goal ([25])
     gamma_crit_far: float = 1.3  # ... beyond its sensing radius ([25]); linear in between
+    safety: Literal["ref25", "code"] = "ref25"  # code: the paper's public code's safety module
 
     def check(self):
         yield from super().check()
@@ -30,6 +36,7 @@ class SafeHDSMConfig(DSMConfig):
             yield "gamma_crit_near", "need 1 < gamma_crit_near <= gamma_crit_far"
 
     def switches(self, repulsion: str = "safety") -> Switches:
+        repulsion = "code_safety" if self.safety == "code" else repulsion
         return super().switches(repulsion)._replace(gamma_crit_lo=self.gamma_crit_near,
                                                     gamma_crit_hi=self.gamma_crit_far)
 

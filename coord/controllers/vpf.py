@@ -11,12 +11,12 @@ from dataclasses import dataclass
 from typing import Literal
 
 from coord.controllers.base import register
-from coord.controllers.ds import DSController
+from coord.controllers.ds import CodeOutput, DSController
 from coord.ds_kernel import REPULSION_FROM, Switches
 
 
 @dataclass(frozen=True)
-class VPFConfig:
+class VPFConfig(CodeOutput):
     beta: float = 0.01  # eq. (9)(11), as VPFM
     repulsion_from: Literal["largest", "nearest"] = "largest"  # as VPFM (13)
 
