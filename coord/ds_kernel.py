@@ -71,6 +71,12 @@ class Switches(NamedTuple):
     gamma_crit_hi: float = 1.3  # ... and far from it
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _gamma(d: float, b: float, beta: float, distance: int) -> float:  # pragma: no cover
+    """The DISTANCE function chosen: buffered (9) or plain d + 1."""
+    return gamma_buffer(d, b, beta) if distance == 0 else gamma_plain(d)
+
+
 def point_velocities(world: World, prox: Proximity, attractors: np.ndarray,
                      sw: Switches) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Desired velocity (13), fusion weight (14) and whether a repulsion acts on it, of every
@@ -111,7 +117,7 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
         x, y = points[p, 0], points[p, 1]
         nx, ny = normal[r, 0], normal[r, 1]
         d = max(dist[r], _MIN_DISTANCE)
-        g = gamma_buffer(d, buffer[k], beta) if distance == 0 else gamma_plain(d)  # (9)
+        g = _gamma(d, buffer[k], beta, distance)  # (9)
         w = dynamic_weight(g, r_sen[i])  # (8)
         weight[p] = max(weight[p], w)  # (14)
         fx, fy = f[p, 0], f[p, 1]
@@ -130,7 +136,8 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
             cx, cy = nx, ny  # the compressed direction of E
             if radial_basis:
                 norm = max(np.hypot(ox, oy), 1e-12)
-                if abs(ox * nx + oy * ny) > 1e-6 * norm:  # else E is singular: keep [n e]
+                # M amplifies by about 1 / (Gamma |r . n|); at a singular E keep [n e]
+                if abs(ox * nx + oy * ny) > 1e-6 * norm:
                     cx, cy = ox / norm, oy / norm
             if no_tail_effect and ((fx - ux) * ey - (fy - uy) * ex) / (cx * ey - cy * ex) > 0.0:
                 lam_n = 1.0  # the relative velocity's coordinate along E's first column > 0
@@ -184,7 +191,7 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
             if approach <= 0.0:
                 continue
             d = max(dist[r], _MIN_DISTANCE)
-            g = gamma_buffer(d, buffer[nbr[r]], beta) if distance == 0 else gamma_plain(d)
+            g = _gamma(d, buffer[nbr[r]], beta, distance)
             g_crit = critical_gamma(d_hat[i], buffer[i], r_sen[i], gamma_crit_lo, gamma_crit_hi)
             s = safety_gain(g, g_crit)
             repelled[p] = repelled[p] or s > 0.0
@@ -198,7 +205,7 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
             if -d <= rep_key[p]:
                 continue
             rep_key[p] = -d
-            g = gamma_buffer(d, buffer[nbr[r]], beta) if distance == 0 else gamma_plain(d)
+            g = _gamma(d, buffer[nbr[r]], beta, distance)
             s = code_safety_gain(g, code_safety_range(d_hat[i], r_sen[i]))
             repelled[p] = s > 0.0
             rep[p, 0], rep[p, 1] = s * normal[r, 0], s * normal[r, 1]
@@ -218,7 +225,7 @@ def _code_velocity(points, point, nbr, dist, normal, poses, vel, buffer, r_sen, 
     for r in range(len(point)):
         p, k = point[r], nbr[r]
         d = max(dist[r], _MIN_DISTANCE)
-        g = gamma_buffer(d, buffer[k], beta) if distance == 0 else gamma_plain(d)  # (9)
+        g = _gamma(d, buffer[k], beta, distance)  # (9)
         if not g < cutoff:
             continue
         nx, ny = normal[r, 0], normal[r, 1]
@@ -256,7 +263,7 @@ def _product_modulation(f, points, point, nbr, dist, normal, poses, vel, buffer,
         g = np.empty(len(rows))
         for j in range(len(rows)):
             d = max(dist[rows[j]], _MIN_DISTANCE)
-            g[j] = gamma_buffer(d, buffer[nbr[rows[j]]], beta) if distance == 0 else gamma_plain(d)
+            g[j] = _gamma(d, buffer[nbr[rows[j]]], beta, distance)
         keep = g < cutoff
         if not modulation or not keep.any():
             out[p, 0], out[p, 1] = f[p, 0], f[p, 1]

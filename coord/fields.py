@@ -149,7 +149,8 @@ def safety_gain(gamma: float, gamma_crit: float) -> float:
 @jit
 def code_safety_range(d_hat_ref: float, r_sen: float) -> float:
     """The public code's Safe-HDSM range (a Gamma) of the receiving robot: r_sen + 1 from r_sen + 1
-    metres of its goal on, shrinking linearly to 1 at 0.05 m (its convergence threshold)."""
+    metres of its goal on, shrinking linearly to 1 at 0.05 m (a threshold the code hard-codes
+    there; its convergence test uses 0.03 m)."""
     g_max = r_sen + 1.0
     return 1.0 + (d_hat_ref - 0.05) * (g_max - 1.0) / g_max if d_hat_ref < g_max else g_max
 

@@ -8,6 +8,7 @@ import pytest
 from coord.controllers import make_controller
 from coord.controllers.ds import DSController
 from coord.ds_kernel import point_velocities
+from coord.errors import CoordError
 from coord.geometry import rectangle
 from coord.proximity import sense
 from coord.world import World
@@ -73,7 +74,7 @@ def test_safe_hdsm_code_safety_is_the_nearest_neighbours_regulated_push(goal_x):
     (r_sen = 2); none at all 0.02 m from the goal, where the range is below 1."""
     world = _pair(0.05, goal_x)
     safe, *_ = _robot0_points("safe_hdsm", world, safety="code")
-    dsm, f, n, d = _robot0_points("dsm", world)
+    dsm, _f, n, d = _robot0_points("dsm", world)
     d_goal = abs(goal_x)
     reach = 1 + (d_goal - 0.05) * 2 / 3 if d_goal < 3 else 3.0
     g = np.where(d < 0.15, 0.01 * d + 1, d - 0.99 * 0.15 + 1)  # (9)
@@ -111,3 +112,12 @@ def test_the_four_methods_share_one_kernel():
     np.testing.assert_array_equal(
         step("vpfm", repulsion=False), step("dsm", combine="linear", neighbor_velocity="full"))
     assert np.abs(step("vpf") - step("vpfm")).max() > 1e-6  # modulation matters here
+
+
+@pytest.mark.parametrize("option", [{"neighbor_velocity": "approaching_normal"},
+                                    {"neighbor_velocity": "code"}, {"radial_basis": True},
+                                    {"no_tail_effect": True}])
+def test_dsm_product_combination_rejects_the_per_neighbour_options(option):
+    with pytest.raises(CoordError, match="combine"):
+        make_controller("dsm", option)
+    make_controller("dsm", {**option, "combine": "angle"})  # fine with a per-neighbour mean

@@ -185,12 +185,20 @@ def _isolated_at_target(world: World) -> World:
     return world
 
 
-def test_stop_when_converged_zeroes_only_converged_robots():
+@pytest.mark.parametrize("method", ["vpfm", "vpf", "dsm", "safe_hdsm"])
+def test_stop_when_converged_zeroes_only_converged_robots(method):
+    """Robot 0, alone and 0.01 m from its target (within the tolerance), still moves without
+    the stage and is stopped with it; the others are not."""
     world = _isolated_at_target(_perturbed_world("scenarios/dense_hexagons.toml", 0.1, 2))
-    ctrl = make_controller("vpfm", {"stop_when_converged": True})
-    ctrl.reset(world, np.random.default_rng(0))
-    v = ctrl.command(world, 0.0).velocities
-    assert np.all(v[0] == 0.0) and np.abs(v[1:]).max() > 1e-3
+    world.poses[0, 0] += 0.01
+    velocities = []
+    for stop in (False, True):
+        ctrl = make_controller(method, {"stop_when_converged": stop})
+        ctrl.reset(world, np.random.default_rng(0))
+        velocities.append(ctrl.command(world, 0.0).velocities)
+    free, stopped = velocities
+    assert np.abs(free[0]).max() > 1e-3 and np.all(stopped[0] == 0.0)
+    np.testing.assert_array_equal(free[1:], stopped[1:])
 
 
 def test_vpfm_qp_inherits_the_stop_when_converged_stage():

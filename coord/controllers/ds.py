@@ -25,7 +25,7 @@ class CodeOutput:
 
     code_output_filter: bool = False  # code: clip to 0.6 m/s, 1.5 rad/s, then 0.75 low-pass
     stop_when_converged: bool = False  # code: converged robots on which no repulsion acts
-    # (no control point in a neighbour's repulsion or safety range) commanded to zero
+    # (no control point in a neighbour's repulsion range, or receiving a safety push) stopped
 
 
 @dataclass(frozen=True)
@@ -43,8 +43,8 @@ class CodeModulation:
 
     def modulation_switches(self) -> dict:
         cutoff = np.inf if self.modulation_cutoff is None else self.modulation_cutoff
-        return dict(no_tail_effect=self.no_tail_effect, modulation_cutoff=cutoff,
-                    radial_basis=self.radial_basis)
+        return {"no_tail_effect": self.no_tail_effect, "modulation_cutoff": cutoff,
+                    "radial_basis": self.radial_basis}
 
 
 class DSController:

@@ -36,6 +36,7 @@ class DSMConfig(CodeModulation, CodeOutput):
     saturate_attraction: bool = False  # clip f (1) to v_max before modulation
     combine: Literal["product", "linear", "angle"] = "product"  # [23]'s product of weighted
     # modulations; "linear": VPFM's weighted average (7)(8); "angle": the public code's
+    # angle-space weighted sum
 
     def check(self):
         if not (self.c_n > 0 and self.c_e > 0):
@@ -43,10 +44,11 @@ class DSMConfig(CodeModulation, CodeOutput):
         if not self.beta > 0:
             yield "beta", f"must be positive, got {self.beta}"
         yield from self.modulation_problems()
-        code = self.no_tail_effect or self.radial_basis or self.neighbor_velocity == "code"
-        if self.combine == "product" and code:
-            yield "combine", ("no_tail_effect, radial_basis and neighbor_velocity = 'code' "
-                              "need combine = 'linear' or 'angle'")
+        pairwise = (self.no_tail_effect or self.radial_basis
+                    or self.neighbor_velocity in ("code", "approaching_normal"))
+        if self.combine == "product" and pairwise:
+            yield "combine", ("no_tail_effect, radial_basis and neighbor_velocity = "
+                              "'approaching_normal' or 'code' need combine = 'linear' or 'angle'")
 
     def switches(self, repulsion: str = "none") -> Switches:
         return Switches(repulsion=REPULSION[repulsion], distance=DISTANCE[self.distance],

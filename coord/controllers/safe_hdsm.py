@@ -28,7 +28,8 @@ from coord.ds_kernel import Switches
 class SafeHDSMConfig(DSMConfig):
     gamma_crit_near: float = 1.1  # critical Gamma within the buffer of the robot's goal ([25])
     gamma_crit_far: float = 1.3  # ... beyond its sensing radius ([25]); linear in between
-    safety: Literal["ref25", "code"] = "ref25"  # code: the paper's public code's safety module
+    # code: the paper's public code's safety module (its own range; gamma_crit_* then unused)
+    safety: Literal["ref25", "code"] = "ref25"
 
     def check(self):
         yield from super().check()
@@ -36,7 +37,7 @@ class SafeHDSMConfig(DSMConfig):
             yield "gamma_crit_near", "need 1 < gamma_crit_near <= gamma_crit_far"
 
     def switches(self, repulsion: str = "safety") -> Switches:
-        repulsion = "code_safety" if self.safety == "code" else repulsion
+        repulsion = "code_safety" if self.safety == "code" else repulsion  # the chosen module
         return super().switches(repulsion)._replace(gamma_crit_lo=self.gamma_crit_near,
                                                     gamma_crit_hi=self.gamma_crit_far)
 
