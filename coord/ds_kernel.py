@@ -71,12 +71,6 @@ class Switches(NamedTuple):
     gamma_crit_hi: float = 1.3  # ... and far from it
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def _gamma(d: float, b: float, beta: float, distance: int) -> float:  # pragma: no cover
-    """The DISTANCE function chosen: buffered (9) or plain d + 1."""
-    return gamma_buffer(d, b, beta) if distance == 0 else gamma_plain(d)
-
-
 def point_velocities(world: World, prox: Proximity, attractors: np.ndarray,
                      sw: Switches) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Desired velocity (13), fusion weight (14) and whether a repulsion acts on it, of every
@@ -108,17 +102,21 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
     rep = np.zeros((n_pts, 2))
     rep_key = np.full(n_pts, -np.inf)
     repelled = np.zeros(n_pts, np.bool_)  # the point is in some neighbour's repulsion range
+    gam = np.empty(len(point))  # Gamma_k(x) of every row (9), or plain d + 1
+    w_row = np.empty(len(point))  # its dynamic weight (8)
+    for r in range(len(point)):
+        d = max(dist[r], _MIN_DISTANCE)
+        gam[r] = gamma_buffer(d, buffer[nbr[r]], beta) if distance == 0 else gamma_plain(d)
+        w_row[r] = dynamic_weight(gam[r], r_sen[robot[r]])
     shared = np.zeros((n_pts, 2))  # "code": the one neighbour velocity of each point
     if modulation and neighbor_velocity == 3:
-        _code_velocity(points, point, nbr, dist, normal, poses, vel, buffer, r_sen, robot,
-                       distance, beta, cutoff, shared)
+        _code_velocity(points, point, nbr, gam, w_row, normal, poses, vel, cutoff, shared)
     for r in range(len(point)):
         p, i, k = point[r], robot[r], nbr[r]
         x, y = points[p, 0], points[p, 1]
         nx, ny = normal[r, 0], normal[r, 1]
         d = max(dist[r], _MIN_DISTANCE)
-        g = _gamma(d, buffer[k], beta, distance)  # (9)
-        w = dynamic_weight(g, r_sen[i])  # (8)
+        g, w = gam[r], w_row[r]
         weight[p] = max(weight[p], w)  # (14)
         fx, fy = f[p, 0], f[p, 1]
         if modulation and g < cutoff:
@@ -164,8 +162,8 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
                 rep[p, 0], rep[p, 1] = s * nx, s * ny
     xdot = np.empty((n_pts, 2))
     if combine == 2:
-        _product_modulation(f, points, point, nbr, dist, normal, poses, vel, buffer, distance,
-                            beta, c_n, c_e, neighbor_velocity, cutoff, modulation, acc)
+        _product_modulation(f, points, point, nbr, gam, normal, poses, vel, c_n, c_e,
+                            neighbor_velocity, cutoff, modulation, acc)
     for p in range(n_pts):
         vx, vy = f[p, 0], f[p, 1]
         if w_sum[p] > 0.0:
@@ -190,8 +188,7 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
             approach = -(xdot[p, 0] * nx + xdot[p, 1] * ny)
             if approach <= 0.0:
                 continue
-            d = max(dist[r], _MIN_DISTANCE)
-            g = _gamma(d, buffer[nbr[r]], beta, distance)
+            g = gam[r]
             g_crit = critical_gamma(d_hat[i], buffer[i], r_sen[i], gamma_crit_lo, gamma_crit_hi)
             s = safety_gain(g, g_crit)
             repelled[p] = repelled[p] or s > 0.0
@@ -205,8 +202,7 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
             if -d <= rep_key[p]:
                 continue
             rep_key[p] = -d
-            g = _gamma(d, buffer[nbr[r]], beta, distance)
-            s = code_safety_gain(g, code_safety_range(d_hat[i], r_sen[i]))
+            s = code_safety_gain(gam[r], code_safety_range(d_hat[i], r_sen[i]))
             repelled[p] = s > 0.0
             rep[p, 0], rep[p, 1] = s * normal[r, 0], s * normal[r, 1]
     for p in range(n_pts):
@@ -216,23 +212,21 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
 
 
 @numba.njit(cache=True, nogil=True)
-def _code_velocity(points, point, nbr, dist, normal, poses, vel, buffer, r_sen, robot, distance,
-                   beta, cutoff, out):  # pragma: no cover
+def _code_velocity(points, point, nbr, gam, w_row, normal, poses, vel, cutoff,
+                   out):  # pragma: no cover
     """The public code's neighbour velocity in (2): one per control point, the mean over the
     modulating neighbours (Gamma < cutoff) with the weights (8) of e^-(Gamma-1) (1.3 x the
     approaching normal part of R_k's linear velocity + omega_k x (x - x_k,ref)). Into out."""
     w_sum = np.zeros(len(points))
     for r in range(len(point)):
-        p, k = point[r], nbr[r]
-        d = max(dist[r], _MIN_DISTANCE)
-        g = _gamma(d, buffer[k], beta, distance)  # (9)
+        p, k, g = point[r], nbr[r], gam[r]
         if not g < cutoff:
             continue
         nx, ny = normal[r, 0], normal[r, 1]
         s = _CODE_NORMAL_GAIN * max(vel[k, 0] * nx + vel[k, 1] * ny, 0.0)
         ox, oy = points[p, 0] - poses[k, 0], points[p, 1] - poses[k, 1]
         fade = np.exp(1.0 - max(g, 1.0))
-        w = dynamic_weight(g, r_sen[robot[r]])  # (8)
+        w = w_row[r]  # (8)
         out[p, 0] += w * fade * (s * nx - vel[k, 2] * oy)
         out[p, 1] += w * fade * (s * ny + vel[k, 2] * ox)
         w_sum[p] += w
@@ -243,8 +237,8 @@ def _code_velocity(points, point, nbr, dist, normal, poses, vel, buffer, r_sen, 
 
 
 @numba.njit(cache=True, nogil=True)
-def _product_modulation(f, points, point, nbr, dist, normal, poses, vel, buffer, distance, beta,
-                        c_n, c_e, neighbor_velocity, cutoff, modulation, out):  # pragma: no cover
+def _product_modulation(f, points, point, nbr, gam, normal, poses, vel, c_n, c_e,
+                        neighbor_velocity, cutoff, modulation, out):  # pragma: no cover
     """Ref. [23]'s combination: v = prod_k M_k (f - u) + u, each M_k with eigenvalues
     1 -+ w_k c / Gamma_k (6) and the weights of `obstacle_weights`; u is the weighted mean of
     the neighbours' point velocities (zero for static neighbours). Writes v into out[:, :2]."""
@@ -260,10 +254,7 @@ def _product_modulation(f, points, point, nbr, dist, normal, poses, vel, buffer,
         fill[point[r]] += 1
     for p in range(n_pts):
         rows = order[start[p]:start[p + 1]]
-        g = np.empty(len(rows))
-        for j in range(len(rows)):
-            d = max(dist[rows[j]], _MIN_DISTANCE)
-            g[j] = _gamma(d, buffer[nbr[rows[j]]], beta, distance)
+        g = gam[rows]
         keep = g < cutoff
         if not modulation or not keep.any():
             out[p, 0], out[p, 1] = f[p, 0], f[p, 1]
