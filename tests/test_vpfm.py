@@ -10,7 +10,7 @@ from coord import fields
 from coord import scenario as scenarios
 from coord.controllers import make_controller
 from coord.ds_kernel import point_velocities
-from coord.geometry import control_points, transform
+from coord.geometry import Polygon, control_points, transform
 from coord.geometry import rectangle as geometry_rectangle
 from coord.proximity import sense
 from coord.world import World
@@ -80,8 +80,8 @@ def vpfm_reference(world: World, beta: float = 0.01, c_n: float = 1.0, c_e: floa
     return out
 
 
-def _perturbed_world(path: str, radius: float, seed: int) -> World:
-    s = scenarios.load(path, {"radius": radius})
+def _perturbed_world(path: str, radius: float | None, seed: int) -> World:
+    s = scenarios.load(path, {} if radius is None else {"radius": radius})
     rng = np.random.default_rng(seed)
     w = scenarios.build(s, rng)
     # pull robots toward the middle so that many sense each other, without overlap
@@ -297,3 +297,96 @@ def test_code_neighbor_velocity_is_the_faded_approaching_normal_plus_rotation():
     expected = (1 - lam_n) * (u @ n) * n + (1 - lam_e) * (u @ e) * e
     xdot, _, _ = point_velocities(world, prox, prox.points.copy(), ctrl.switches)
     np.testing.assert_allclose(xdot[p], expected, atol=1e-12)
+
+
+def code_modulation_reference(world: World, prox, cutoff: float) -> np.ndarray:
+    """The public code's modulated attraction at every control point, written out with
+    matrices: u shared by the neighbours with Gamma < cutoff, E = [r t], lambda_n = 1 where the
+    relative velocity's E-coordinate along r is positive, angle-space mean about f - u."""
+    f = world.control_targets() - prox.points  # (1)
+    out = f.copy()
+    for p in range(len(prox.points)):
+        rows = [r for r in np.flatnonzero(prox.point == p)
+                if gamma_ref(prox.distance[r], world.buffer[prox.neighbor[r]], 0.01) < cutoff]
+        if not rows:
+            continue
+        x = prox.points[p]
+        g = np.array([gamma_ref(prox.distance[r], world.buffer[prox.neighbor[r]], 0.01)
+                      for r in rows])  # (9)
+        w = world.sensing_radius[prox.robot[rows[0]]] / (g - 1)  # (8)
+        w = w / w.sum()
+        u = np.zeros(2)
+        for wj, gj, r in zip(w, g, rows):
+            k, n = prox.neighbor[r], prox.normal[r]
+            o = x - world.poses[k, :2]
+            lin = 1.3 * max(world.velocities[k, :2] @ n, 0.0) * n
+            u += wj * np.exp(1 - gj) * (lin + world.velocities[k, 2] * np.array([-o[1], o[0]]))
+        rel = f[p] - u
+        if not np.any(rel):
+            out[p] = u  # no relative motion: the neighbours' velocity, as the library
+            continue
+        angle, mag = 0.0, 0.0
+        for wj, gj, r in zip(w, g, rows):
+            k, n = prox.neighbor[r], prox.normal[r]
+            radial = (x - world.poses[k, :2]) / np.linalg.norm(x - world.poses[k, :2])
+            E = np.column_stack([radial, [-n[1], n[0]]])
+            coord = np.linalg.solve(E, rel)
+            lam = np.array([1 - 1 / gj, 1 + 1 / gj])  # (6)
+            if coord[0] > 0:
+                lam[0] = 1.0  # no tail effect
+            m = E @ (lam * coord)
+            angle += wj * np.arctan2(rel[0] * m[1] - rel[1] * m[0], rel @ m)
+            mag += wj * np.linalg.norm(m)
+        c, s = np.cos(angle), np.sin(angle)
+        out[p] = mag * np.array([c * rel[0] - s * rel[1], s * rel[0] + c * rel[1]]) \
+            / np.linalg.norm(rel) + u
+    return out
+
+
+@pytest.mark.parametrize("path,radius,seed,cutoff", [
+    ("scenarios/dense_hexagons.toml", 0.4, 5, None),
+    ("scenarios/antipodal.toml", 0.9, 3, 1.5),
+    ("scenarios/auto_assembly.toml", None, 7, None),
+    ("scenarios/auto_assembly.toml", None, 8, 1.5),
+])
+def test_code_modulation_matches_a_literal_reading_with_many_neighbours(path, radius, seed,
+                                                                        cutoff):
+    world = _perturbed_world(path, radius, seed)
+    opts = {"radial_basis": True, "no_tail_effect": True, "neighbor_velocity": "code",
+            "combine": "angle", "modulation_cutoff": cutoff, "repulsion": False}
+    ctrl = make_controller("vpfm", opts)
+    ctrl.reset(world, np.random.default_rng(0))
+    prox = sense(world)
+    assert np.bincount(prox.point).max() >= 2  # some point modulated by several neighbours
+    xdot, _, _ = point_velocities(world, prox, ctrl.attractors, ctrl.switches)
+    ref = code_modulation_reference(world, prox, np.inf if cutoff is None else cutoff)
+    np.testing.assert_allclose(xdot, ref, atol=1e-10)
+
+
+def _in_a_notch() -> World:
+    """A small square in the notch of a U-shaped neighbour whose reference point lies in its
+    right arm: above the notch floor the normal points up and the radial direction down."""
+    u_shape = Polygon(np.array([[-0.6, -0.6], [0.6, -0.6], [0.6, 0.6], [0.2, 0.6], [0.2, -0.2],
+                                [-0.2, -0.2], [-0.2, 0.6], [-0.6, 0.6]]) - [0.4, 0.3])
+    poses = np.array([[0.0, -0.08, 0.0], [0.4, 0.3, 0.0]])
+    targets = np.array([[0.3, 1.2, 0.4], [0.4, 0.3, 0.0]])
+    w = World(polygons=[geometry_rectangle(0.08, 0.08), u_shape], poses=poses, targets=targets,
+              v_max=np.full(2, 1.0), omega_max=np.full(2, 1.0), sensing_radius=np.full(2, 2.0),
+              buffer=np.full(2, 0.15))
+    w.velocities = np.array([[0.0, 0.0, 0.0], [0.1, 0.2, -0.3]])
+    return w
+
+
+def test_code_modulation_matches_the_literal_reading_where_radial_and_normal_oppose():
+    world = _in_a_notch()
+    ctrl = make_controller("vpfm", {"radial_basis": True, "no_tail_effect": True,
+                                    "neighbor_velocity": "code", "combine": "angle",
+                                    "repulsion": False})
+    ctrl.reset(world, np.random.default_rng(0))
+    prox = sense(world)
+    rows = prox.robot == 0
+    radial = prox.points[prox.point[rows]] - world.poses[1, :2]
+    assert (np.sum(radial * prox.normal[rows], axis=1) < 0).any()  # r . n < 0 at some point
+    xdot, _, _ = point_velocities(world, prox, ctrl.attractors, ctrl.switches)
+    ref = code_modulation_reference(world, prox, np.inf)
+    np.testing.assert_allclose(xdot, ref, atol=1e-10)
