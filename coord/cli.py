@@ -73,8 +73,8 @@ def _parser() -> argparse.ArgumentParser:
 
 def _split_overrides(sets: list[str], method: str, scenario_path: str):
     from coord import config
-    from coord import scenario as scenarios
     from coord.controllers import base
+    from coord.sim import scenarios
 
     values = config.parse_assignments(sets)
     family = scenarios.from_dict(config.read_toml(scenario_path), file=scenario_path)
@@ -93,9 +93,9 @@ def _split_overrides(sets: list[str], method: str, scenario_path: str):
 
 
 def _cmd_run(a: argparse.Namespace) -> int:
-    from coord import scenario as scenarios
     from coord.controllers import base, make_controller
-    from coord.sim import run_episode
+    from coord.sim import scenarios
+    from coord.sim.loop import run_episode
 
     base.config_class(a.method)  # unknown method: clear error before anything runs
     scen_over, ctrl_over = _split_overrides(a.set, a.method, a.scenario)
@@ -104,7 +104,7 @@ def _cmd_run(a: argparse.Namespace) -> int:
     ep = run_episode(sc, a.method, a.seed, ctrl_over, keep_trajectory=bool(a.plot))
     rec = ep.record
     if a.plot:
-        from coord.plot import plot_episode
+        from coord.harness.plots import plot_episode
         plot_episode(ep, a.plot)
     if a.json:
         print(json.dumps(rec))
@@ -118,8 +118,8 @@ def _cmd_run(a: argparse.Namespace) -> int:
 
 def _tables(db: str, experiments: list[str] | None, out: str | None,
             max_runs: int | None = None) -> str:
-    from coord import report
-    from coord.store import ResultStore
+    from coord.harness import report
+    from coord.harness.store import ResultStore
 
     paper = report.load_paper_tables()
     parts = []
@@ -144,8 +144,8 @@ def _tables(db: str, experiments: list[str] | None, out: str | None,
 
 
 def _cmd_sweep(a: argparse.Namespace) -> int:
-    from coord.store import ResultStore
-    from coord.sweep import load_experiment, sweep
+    from coord.harness.store import ResultStore
+    from coord.harness.sweep import load_experiment, sweep
 
     if a.runs is not None and a.runs < 1:
         raise CoordError(f"--runs must be at least 1, got {a.runs}")
@@ -182,8 +182,8 @@ def _print_rows(rows: list[dict], as_json: bool, fmt) -> None:
 
 
 def _cmd_bench(a: argparse.Namespace) -> int:
-    from coord import bench
     from coord.controllers import base
+    from coord.harness import bench
 
     methods = a.method or ["vpfm"]
     for m in methods:
@@ -195,7 +195,7 @@ def _cmd_bench(a: argparse.Namespace) -> int:
 
 def _cmd_profile(a: argparse.Namespace) -> int:
     import solvers
-    from coord import solver_profile
+    from coord.harness import profile
 
     for name in a.backend or []:
         if name not in solvers.available():
@@ -203,8 +203,8 @@ def _cmd_profile(a: argparse.Namespace) -> int:
                              f"{', '.join(solvers.available())})", field="--backend")
     if a.steps < 1:
         raise CoordError(f"--steps must be at least 1, got {a.steps}")
-    _print_rows(solver_profile.profile(a.backend, steps=a.steps), a.json,
-                solver_profile.format_rows)
+    _print_rows(profile.profile(a.backend, steps=a.steps), a.json,
+                profile.format_rows)
     return 0
 
 

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from coord.controllers import make_controller
-from coord.controllers.ds import DSController
-from coord.ds_kernel import point_velocities
+from coord.controllers.ds.base import DSController
+from coord.controllers.ds.kernel import point_velocities
 from coord.errors import CoordError
-from coord.geometry import rectangle
-from coord.proximity import sense
-from coord.world import World
+from coord.sim.geometry import rectangle
+from coord.sim.proximity import sense
+from coord.sim.world import World
 
 
 def _pair(gap: float, goal_x: float, neighbor_at_goal: bool = True, goal_y: float = 0.0) -> World:

@@ -7,17 +7,14 @@ import numpy as np
 import pytest
 import shapely
 
-from coord.collision import CollisionWorld
-from coord.controllers import (
-    cbf_mpc_nlp,
-    known,
-    make_controller,
-)
-from coord.controllers.cbf_mpc_dual import Piece, barrier_rows, dual_distance, dual_value
+from coord.controllers import known, make_controller
+from coord.controllers.cbf_mpc import nlp as cbf_mpc_nlp
+from coord.controllers.cbf_mpc.dual import Piece, barrier_rows, dual_distance, dual_value
 from coord.errors import CoordError
-from coord.geometry import Polygon, rectangle, regular_polygon
-from coord.sim import simulate
-from coord.world import World
+from coord.sim.collision import CollisionWorld
+from coord.sim.geometry import Polygon, rectangle, regular_polygon
+from coord.sim.loop import simulate
+from coord.sim.world import World
 
 FAST = {"horizon": 6, "cbf_steps": 3}  # a short horizon keeps the closed-loop tests quick
 
@@ -138,13 +135,13 @@ def test_one_nlp_per_shape_built_once_and_reused():
     ctrl.reset(world, np.random.default_rng(0))
     assert ctrl.built == 2  # two shapes
     solvers = [p.solvers["cold"] for p in ctrl.problems]
-    cached = len(cbf_mpc_nlp._CACHE)
+    cached = len(cbf_mpc_nlp.PROBLEM_CACHE)
     for k in range(3):
         cmd = ctrl.command(world, 0.1 * k)
         world.step(cmd.velocities, 0.1)
         assert [c["robot"] for c in cmd.info.solver_calls] == [0, 1]
         assert all(c["success"] and c["iterations"] > 0 for c in cmd.info.solver_calls)
-    assert len(cbf_mpc_nlp._CACHE) == cached and [p.solvers["cold"] for p in ctrl.problems] == solvers
+    assert len(cbf_mpc_nlp.PROBLEM_CACHE) == cached and [p.solvers["cold"] for p in ctrl.problems] == solvers
     ctrl.reset(world, np.random.default_rng(0))
     assert ctrl.built == 0  # the next episode reuses them
 

@@ -10,8 +10,8 @@ import pytest
 from shapely_oracle import min_gap, posed_shapes
 
 from coord import cli
-from coord import scenario as scenarios
-from coord.store import ResultStore
+from coord.harness.store import ResultStore
+from coord.sim import scenarios
 
 ROOT = Path(__file__).resolve().parents[1]
 ANTIPODAL = str(ROOT / "scenarios" / "antipodal.toml")

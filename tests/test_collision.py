@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import shapely
 
-from coord.collision import TOUCH_TOL, CollisionWorld, Contact, convex_pieces
-from coord.geometry import Polygon, rectangle, regular_polygon
+from coord.sim.collision import TOUCH_TOL, CollisionWorld, Contact, convex_pieces
+from coord.sim.geometry import Polygon, rectangle, regular_polygon
 
 TOL = 1e-6
 U_SHAPE = Polygon.from_vertices([(0, 0), (3, 0), (3, 3), (2, 3), (2, 1), (1, 1), (1, 3), (0, 3)])

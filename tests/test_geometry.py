@@ -1,4 +1,4 @@
-"""Tests for coord.geometry, with shapely (and closed forms) as the independent oracle."""
+"""Tests for coord.sim.geometry, with shapely (and closed forms) as the independent oracle."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import shapely
 
-from coord import scenario as scenarios
 from coord.errors import CoordError
-from coord.geometry import (
+from coord.sim import scenarios
+from coord.sim.geometry import (
     Polygon,
     PolygonSet,
     candidate_pairs,

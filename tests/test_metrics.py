@@ -1,4 +1,4 @@
-"""Tests for coord.metrics: per-episode records and Sec. IV-A aggregates."""
+"""Tests for coord.sim.record and coord.harness.metrics: per-episode records and Sec. IV-A aggregates."""
 
 from __future__ import annotations
 
@@ -11,7 +11,8 @@ from hypothesis import strategies as st
 from scipy.stats import binomtest
 
 from coord.errors import CoordError
-from coord.metrics import RECORD_KEYS, aggregate, episode_metrics, mean_std, wilson_interval
+from coord.harness.metrics import aggregate, mean_std, wilson_interval
+from coord.sim.record import RECORD_KEYS, episode_metrics
 
 
 def _episode(outcome: str = "converged", **over: object) -> dict:

@@ -10,9 +10,9 @@ import shapely
 import coord.controllers.polytopic_vo as pvo  # registers "polytopic_vo"
 from coord.controllers import make_controller
 from coord.errors import CoordError
-from coord.geometry import Polygon, rectangle, regular_polygon, transform
-from coord.sim import simulate
-from coord.world import World
+from coord.sim.geometry import Polygon, rectangle, regular_polygon, transform
+from coord.sim.loop import simulate
+from coord.sim.world import World
 
 H, M = 2.0, 0.15  # horizon [s], margin [m]
 L_SHAPE = Polygon.from_vertices([[0, 0], [0.6, 0], [0.6, 0.2], [0.2, 0.2], [0.2, 0.5], [0, 0.5]])

@@ -1,4 +1,4 @@
-"""Tests for coord.report: paper tables, Markdown layout, CSV."""
+"""Tests for coord.harness.report: paper tables, Markdown layout, CSV."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from coord.errors import CoordError
-from coord.metrics import aggregate, episode_metrics
-from coord.report import (
+from coord.harness.metrics import aggregate
+from coord.harness.report import (
     PAPER_TABLES_PATH,
     group_records,
     load_paper_tables,
@@ -18,6 +18,7 @@ from coord.report import (
     method_display,
     write_csv,
 )
+from coord.sim.record import episode_metrics
 
 VERSIONS = {"python": "3.11.9", "numpy": "2.0.0", "scipy": "1.14.0", "shapely": "2.0.6",
             "python-fcl": "0.7.0.6", "coord": "0.1.0"}

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from coord.metrics import aggregate
-from coord.store import ResultStore
-from coord.sweep import sweep
+from coord.harness.metrics import aggregate
+from coord.harness.store import ResultStore
+from coord.harness.sweep import sweep
 
 pytestmark = pytest.mark.slow
 

@@ -1,4 +1,4 @@
-"""Tests for coord.scenario: the paper's geometry, seeded draws, and strict file validation."""
+"""Tests for coord.sim.scenarios: the paper's geometry, seeded draws, and strict file validation."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ import shapely
 from scipy.stats import chi2
 from shapely_oracle import min_gap, posed_shapes
 
-from coord import scenario as scenarios
 from coord.errors import CoordError
+from coord.sim import scenarios
 
 ROOT = Path(__file__).resolve().parents[1]
 ANTIPODAL = ROOT / "scenarios" / "antipodal.toml"

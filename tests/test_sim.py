@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from coord.controllers.base import Command
-from coord.geometry import rectangle, regular_polygon
-from coord.sim import simulate
-from coord.world import World
+from coord.sim.geometry import rectangle, regular_polygon
+from coord.sim.loop import simulate
+from coord.sim.world import World
 
 
 class Constant:

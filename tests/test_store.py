@@ -1,4 +1,4 @@
-"""Tests for coord.store: round trip, resume, crash safety, schema checks."""
+"""Tests for coord.harness.store: round trip, resume, crash safety, schema checks."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from coord.errors import CoordError
-from coord.store import ResultStore, canonical_params, git_revision, package_versions
+from coord.harness.store import ResultStore, canonical_params, git_revision, package_versions
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -122,7 +122,7 @@ def test_resume_semantics(tmp_path: Path) -> None:
 
 WRITER = textwrap.dedent("""
     import sys, time
-    from coord.store import ResultStore
+    from coord.harness.store import ResultStore
     store = ResultStore(sys.argv[1])
     for run in range(int(sys.argv[2])):
         store.put("crash", "vpfm", {"radius": 0.1}, run, run, {"steps": run, "pad": "x" * 2000})

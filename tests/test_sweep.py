@@ -18,12 +18,12 @@ import tomllib
 from shapely_oracle import min_gap, posed_shapes
 
 from coord import cli
-from coord import scenario as scenarios
 from coord.controllers import base as controllers
 from coord.controllers.base import Command
-from coord.sim import run_episode
-from coord.store import ResultStore
-from coord.sweep import run_seed
+from coord.harness.store import ResultStore
+from coord.harness.sweep import run_seed
+from coord.sim import scenarios
+from coord.sim.loop import run_episode
 
 ROOT = Path(__file__).resolve().parents[1]
 ANTIPODAL = ROOT / "scenarios" / "antipodal.toml"

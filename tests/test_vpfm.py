@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 import shapely
 
-from coord import fields
-from coord import scenario as scenarios
 from coord.controllers import make_controller
-from coord.ds_kernel import point_velocities
-from coord.geometry import Polygon, control_points, transform
-from coord.geometry import rectangle as geometry_rectangle
-from coord.proximity import sense
-from coord.world import World
+from coord.controllers.ds import fields
+from coord.controllers.ds.kernel import point_velocities
+from coord.sim import scenarios
+from coord.sim.geometry import Polygon, control_points, transform
+from coord.sim.geometry import rectangle as geometry_rectangle
+from coord.sim.proximity import sense
+from coord.sim.world import World
 
 
 def gamma_ref(d: float, b: float, beta: float) -> float:

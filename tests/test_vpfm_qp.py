@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 import shapely
 
-from coord import scenario as scenarios
-from coord.collision import CollisionWorld
 from coord.controllers import make_controller
 from coord.errors import CoordError
-from coord.proximity import point_pairs, sense
-from coord.sim import simulate
-from coord.world import World
+from coord.sim import scenarios
+from coord.sim.collision import CollisionWorld
+from coord.sim.loop import simulate
+from coord.sim.proximity import point_pairs, sense
+from coord.sim.world import World
 
 OFF = {"speed_limit": False, "omega_limit": False, "safety": False}
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from coord import config
 from coord.errors import CoordError
-from coord.world import World
+from coord.sim.world import World
 
 
 @dataclass

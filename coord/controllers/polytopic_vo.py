@@ -23,8 +23,8 @@ import numpy as np
 import shapely
 
 from coord.controllers.base import Command, StepInfo, register
-from coord.geometry import candidate_pairs, transform_many, wrap_angle
-from coord.world import World
+from coord.sim.geometry import candidate_pairs, transform_many, wrap_angle
+from coord.sim.world import World
 
 _APEX = {"vo": 0, "rvo": 1, "hrvo": 2}
 _DT0, _KMAX = 0.1, 200  # control period [s] until world.dt or two calls' t give it; grid cap

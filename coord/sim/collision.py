@@ -47,7 +47,7 @@ import fcl
 import numpy as np
 import shapely
 
-from coord.geometry import Polygon, transform
+from coord.sim.geometry import Polygon, transform
 
 TOUCH_TOL = 1e-12  # a pair at most this far apart collides
 _PAD = 1e-5  # proxy inflation (m), so the collide filter cannot miss touching pairs

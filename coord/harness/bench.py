@@ -14,11 +14,11 @@ from typing import Any
 
 import numpy as np
 
-from coord import scenario as scenarios
 from coord.controllers import make_controller
 from coord.errors import CoordError
+from coord.sim import scenarios
 
-SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 # The paper's public code measured on this 2-core machine (FACTS.md), seconds per iteration.
 PAPER_CODE_TPI = {"antipodal_10": (0.24, 0.34), "hexagons_19": (0.55, 0.93)}
 PAPER_CODE_METHODS = ("vpfm", "vpf", "dsm", "safe_hdsm")  # the methods the public code has

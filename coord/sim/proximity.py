@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from coord.geometry import candidate_pairs, outward_normal, point_to_polygon
-from coord.world import World
+from coord.sim.geometry import candidate_pairs, outward_normal, point_to_polygon
+from coord.sim.world import World
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """The step shared by the dynamical-system controllers (VPFM, VPF, DSM, Safe-HDSM).
 
-sense neighbours -> per control point velocity and weight (`coord.ds_kernel`, eqs. 1-14)
+sense neighbours -> per control point velocity and weight (`coord.controllers.ds.kernel`, eqs. 1-14)
 -> rigid-body weighted least squares (15)-(18) -> speed limits. A method is a config whose
 `switches()` set the kernel; `finish` is a hook for output stages.
 """
@@ -12,10 +12,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from coord.controllers.base import Command
-from coord.ds_kernel import Switches, point_velocities
-from coord.fields import rigid_body_wls
-from coord.proximity import sense
-from coord.world import World, limit_speed
+from coord.controllers.ds.fields import rigid_body_wls
+from coord.controllers.ds.kernel import Switches, point_velocities
+from coord.sim.proximity import sense
+from coord.sim.world import World, limit_speed
 
 
 @dataclass(frozen=True)

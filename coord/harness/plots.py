@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 
 from coord.errors import CoordError
-from coord.geometry import transform
-from coord.sim import Episode
+from coord.sim.geometry import transform
+from coord.sim.loop import Episode
 
 
 def plot_episode(episode: Episode, path: str | Path, title: str = "") -> None:

@@ -1,7 +1,7 @@
 """The dynamical-system math shared by VPFM and its DS baselines, one function per equation.
 
 Each function is a numba-compiled scalar function (callable from Python too, as in the tests);
-`coord.ds_kernel` loops them over every (control point, neighbour) row. Vectors are passed as
+`coord.controllers.ds.kernel` loops them over every (control point, neighbour) row. Vectors are passed as
 their x, y components. Equation numbers refer to the VPFM paper (Tang et al.).
 """
 

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 from typing import Literal
 
 from coord.controllers.base import register
-from coord.controllers.ds import CodeModulation, CodeOutput, DSController
-from coord.ds_kernel import (
+from coord.controllers.ds.base import CodeModulation, CodeOutput, DSController
+from coord.controllers.ds.kernel import (
     COMBINE,
     DISTANCE,
     NEIGHBOR_VELOCITY,

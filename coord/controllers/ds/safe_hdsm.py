@@ -19,9 +19,9 @@ from dataclasses import dataclass
 from typing import Literal
 
 from coord.controllers.base import register
-from coord.controllers.ds import DSController
-from coord.controllers.dsm import DSMConfig
-from coord.ds_kernel import Switches
+from coord.controllers.ds.base import DSController
+from coord.controllers.ds.dsm import DSMConfig
+from coord.controllers.ds.kernel import Switches
 
 
 @dataclass(frozen=True)

@@ -32,12 +32,12 @@ from typing import Any, Literal
 
 import numpy as np
 
-from coord.collision import CollisionWorld
 from coord.controllers.base import Command, StepInfo, register
-from coord.controllers.vpfm import VPFM, VPFMConfig
-from coord.fields import wls_system
-from coord.proximity import Proximity, point_pairs, sense
-from coord.world import World, limit_speed
+from coord.controllers.ds.fields import wls_system
+from coord.controllers.ds.vpfm import VPFM, VPFMConfig
+from coord.sim.collision import CollisionWorld
+from coord.sim.proximity import Proximity, point_pairs, sense
+from coord.sim.world import World, limit_speed
 
 CONE_BACKENDS = ("clarabel", "cvxpy-clarabel")
 

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from coord.geometry import rotation
+from coord.sim.geometry import rotation
 
 
 @dataclass(frozen=True, eq=False)

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from coord.geometry import Polygon, PolygonSet, control_points, transform_many, wrap_angle
+from coord.sim.geometry import Polygon, PolygonSet, control_points, transform_many, wrap_angle
 
 
 def limit_speed(xi: np.ndarray, v_max: np.ndarray, omega_max: np.ndarray) -> np.ndarray:

@@ -28,12 +28,12 @@ h0 the current piece-to-piece distance, d_m = `margin`. omega_k relaxes the deca
 h0 >= d_m (the right side stays >= d_m); a pair already inside the margin must move back toward
 it at the rate gamma, unrelaxed (an omega_k > 1 there would let the right side reach 0, a row
 that lam = mu = 0 satisfy: no barrier at all; see `rhs_terms`). The left side of the first row is the
-dual objective of the distance program (see `cbf_mpc_dual`): for any feasible (lam, mu) it is
+dual objective of the distance program (see `cbf_mpc.dual`): for any feasible (lam, mu) it is
 a lower bound of the distance at step k, so the barrier (with sigma_k = 0) holds for the true
 distance.
 
 Built once per (shape, slot layout, config) as a casadi SX `nlpsol` and cached per process;
-`coord.controllers.cbf_mpc` fills its parameters and bounds each step.
+`coord.controllers.cbf_mpc.controller` fills its parameters and bounds each step.
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from coord.controllers.cbf_mpc_dual import Piece, barrier_rows
+from coord.controllers.cbf_mpc.dual import Piece, barrier_rows
 
 _DEFAULT_OPTIONS: dict[str, Any] = {
     "print_time": False, "error_on_fail": False,
@@ -278,16 +278,16 @@ def rhs_terms(ca, h0, margin: float):
     return ca.fmax(e, 0), ca.fmin(e, 0)
 
 
-_CACHE: dict[tuple, _Problem] = {}
+PROBLEM_CACHE: dict[tuple, _Problem] = {}
 
 
-def _problem(cfg: CBFMPCConfig, pieces: list[Piece], rho: float, n_slots: int,
+def cached_problem(cfg: CBFMPCConfig, pieces: list[Piece], rho: float, n_slots: int,
              m_max: int) -> tuple[_Problem, bool]:
     """The cached NLP of this layout, and whether it was built now."""
     key = (repr(cfg), tuple(p.vertices.tobytes() for p in pieces), rho, n_slots, m_max)
-    if key in _CACHE:
-        return _CACHE[key], False
-    _CACHE[key] = prob = _Problem(cfg, pieces, rho, n_slots, m_max)
+    if key in PROBLEM_CACHE:
+        return PROBLEM_CACHE[key], False
+    PROBLEM_CACHE[key] = prob = _Problem(cfg, pieces, rho, n_slots, m_max)
     return prob, True
 
 
@@ -303,7 +303,7 @@ _STATUS = {"Solve_Succeeded": "SOLVED", "Solved_To_Acceptable_Level": "SOLVED_IN
            "Not_Enough_Degrees_Of_Freedom": "INVALID_PROBLEM"}
 
 
-def _run(solver, args: dict) -> tuple[bool, str, int, dict | None]:
+def run_solver(solver, args: dict) -> tuple[bool, str, int, dict | None]:
     """One nlpsol call: (success, native return status, iterations, solution); never raises."""
     try:
         sol = solver(**args)
@@ -317,7 +317,7 @@ def _run(solver, args: dict) -> tuple[bool, str, int, dict | None]:
     return bool(stats.get("success", False)), status, iters, sol
 
 
-def _status(ok: bool, native: str) -> str:
+def shared_status(ok: bool, native: str) -> str:
     if ok:
         return "SOLVED_INACCURATE" if native == "Solved_To_Acceptable_Level" else "SOLVED"
     return _STATUS.get(native, "OTHER")

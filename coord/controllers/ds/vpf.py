@@ -11,8 +11,8 @@ from dataclasses import dataclass
 from typing import Literal
 
 from coord.controllers.base import register
-from coord.controllers.ds import CodeOutput, DSController
-from coord.ds_kernel import REPULSION_FROM, Switches
+from coord.controllers.ds.base import CodeOutput, DSController
+from coord.controllers.ds.kernel import REPULSION_FROM, Switches
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,7 @@
 
 A robot's shape is a simple polygon (convex or not) given by vertices relative to its reference
 point; a pose is (x, y, phi) in the world frame. All queries are numpy, batched over many points
-and many posed polygons; FCL is used only in `coord.collision`.
+and many posed polygons; FCL is used only in `coord.sim.collision`.
 """
 
 from __future__ import annotations

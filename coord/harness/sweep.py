@@ -21,11 +21,11 @@ import numpy as np
 from tqdm import tqdm
 
 from coord import config
-from coord import scenario as scenarios
 from coord.controllers import base as controllers
 from coord.errors import CoordError
-from coord.sim import run_episode
-from coord.store import ResultStore, canonical_params
+from coord.harness.store import ResultStore, canonical_params
+from coord.sim import scenarios
+from coord.sim.loop import run_episode
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """The control-point loop shared by the dynamical-system controllers (VPFM and its baselines).
 
-For every (control point, sensed neighbour) row it evaluates the equations of `coord.fields`
+For every (control point, sensed neighbour) row it evaluates the equations of `coord.controllers.ds.fields`
 and reduces them per control point: the modulated attraction averaged by the dynamic weights
 (7), the largest repulsion (10)-(12), their sum (13) and the fusion weight (14). What differs
 between the methods is a switch here (`Switches`), not a copy of the math.
@@ -13,7 +13,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from coord.fields import (
+from coord.controllers.ds.fields import (
     attraction,
     code_safety_gain,
     code_safety_range,
@@ -31,23 +31,30 @@ from coord.fields import (
     rigid_velocity,
     safety_gain,
 )
-from coord.proximity import Proximity
-from coord.world import World
+from coord.sim.proximity import Proximity
+from coord.sim.world import World
 
 _MIN_DISTANCE = 1e-9  # d = 0 is a collision (paper Sec. III-D); keeps Gamma - 1 positive
 
 # how a control point combines the attraction modulated by each neighbour
-COMBINE = {"linear": 0, "angle": 1, "product": 2}  # product: M = prod_k M_k(w_k) of ref. [23]
+COMBINE_LINEAR, COMBINE_ANGLE, COMBINE_PRODUCT = 0, 1, 2  # product: M = prod_k M_k(w_k), ref. [23]
+COMBINE = {"linear": COMBINE_LINEAR, "angle": COMBINE_ANGLE, "product": COMBINE_PRODUCT}
 # which neighbour's repulsion a control point takes
-REPULSION_FROM = {"largest": 0, "nearest": 1}
+FROM_LARGEST, FROM_NEAREST = 0, 1
+REPULSION_FROM = {"largest": FROM_LARGEST, "nearest": FROM_NEAREST}
 # what part of the neighbour's point velocity enters (2); "none" treats neighbours as static;
 # "code": the public code's one velocity per point shared by all neighbours (`_code_velocity`)
-NEIGHBOR_VELOCITY = {"full": 0, "approaching_normal": 1, "none": 2, "code": 3}
+NBR_FULL, NBR_APPROACHING_NORMAL, NBR_NONE, NBR_CODE = 0, 1, 2, 3
+NEIGHBOR_VELOCITY = {"full": NBR_FULL, "approaching_normal": NBR_APPROACHING_NORMAL,
+                     "none": NBR_NONE, "code": NBR_CODE}
 _CODE_NORMAL_GAIN = 1.3  # the public code's gain on a neighbour's approaching normal speed
 # the distance function Gamma_k(d)
-DISTANCE = {"buffer": 0, "plain": 1}
+DIST_BUFFER, DIST_PLAIN = 0, 1
+DISTANCE = {"buffer": DIST_BUFFER, "plain": DIST_PLAIN}
 # the repulsive term added to the attraction (13); "code_safety": the public code's Safe-HDSM
-REPULSION = {"none": 0, "regulated": 1, "safety": 2, "code_safety": 3}
+REP_NONE, REP_REGULATED, REP_SAFETY, REP_CODE_SAFETY = 0, 1, 2, 3
+REPULSION = {"none": REP_NONE, "regulated": REP_REGULATED, "safety": REP_SAFETY,
+             "code_safety": REP_CODE_SAFETY}
 
 
 class Switches(NamedTuple):
@@ -55,17 +62,17 @@ class Switches(NamedTuple):
     method's config states only where it differs."""
 
     modulation: bool = True   # modulate the attraction (2)-(8)
-    repulsion: int = 1        # REPULSION: none, VPFM's regulated (10)-(12), Safe-HDSM's safety
-    distance: int = 0         # DISTANCE: buffered (9) or plain d + 1
+    repulsion: int = REP_REGULATED  # REPULSION: none, VPFM's (10)-(12), Safe-HDSM's safety
+    distance: int = DIST_BUFFER     # DISTANCE: buffered (9) or plain d + 1
     c_n: float = 1.0
     c_e: float = 1.0
     beta: float = 0.01
     no_tail_effect: bool = False   # lambda_n = 1 where the point moves away from the neighbour
     modulation_cutoff: float = np.inf  # modulate only from rows with Gamma < cutoff
     radial_basis: bool = False     # E = [radial direction from x_k,ref, surface tangent]
-    neighbor_velocity: int = 0     # NEIGHBOR_VELOCITY
-    combine: int = 0               # COMBINE
-    repulsion_from: int = 0        # REPULSION_FROM
+    neighbor_velocity: int = NBR_FULL   # NEIGHBOR_VELOCITY
+    combine: int = COMBINE_LINEAR       # COMBINE
+    repulsion_from: int = FROM_LARGEST  # REPULSION_FROM
     saturate_attraction: bool = False  # clip f(x) (1) to the robot's v_max before modulation
     gamma_crit_lo: float = 1.1  # Safe-HDSM critical Gamma near the goal
     gamma_crit_hi: float = 1.3  # ... and far from it
@@ -106,10 +113,10 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
     w_row = np.empty(len(point))  # its dynamic weight (8)
     for r in range(len(point)):
         d = max(dist[r], _MIN_DISTANCE)
-        gam[r] = gamma_buffer(d, buffer[nbr[r]], beta) if distance == 0 else gamma_plain(d)
+        gam[r] = gamma_buffer(d, buffer[nbr[r]], beta) if distance == DIST_BUFFER else gamma_plain(d)
         w_row[r] = dynamic_weight(gam[r], r_sen[robot[r]])
     shared = np.zeros((n_pts, 2))  # "code": the one neighbour velocity of each point
-    if modulation and neighbor_velocity == 3:
+    if modulation and neighbor_velocity == NBR_CODE:
         _code_velocity(points, point, nbr, gam, w_row, normal, poses, vel, cutoff, shared)
     for r in range(len(point)):
         p, i, k = point[r], robot[r], nbr[r]
@@ -122,12 +129,12 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
         if modulation and g < cutoff:
             ox, oy = x - poses[k, 0], y - poses[k, 1]
             ux, uy = rigid_velocity(vel[k, 0], vel[k, 1], vel[k, 2], ox, oy)  # (3)
-            if neighbor_velocity == 1:
+            if neighbor_velocity == NBR_APPROACHING_NORMAL:
                 s = max(ux * nx + uy * ny, 0.0)
                 ux, uy = s * nx, s * ny
-            elif neighbor_velocity == 2:
+            elif neighbor_velocity == NBR_NONE:
                 ux, uy = 0.0, 0.0
-            elif neighbor_velocity == 3:
+            elif neighbor_velocity == NBR_CODE:
                 ux, uy = shared[p, 0], shared[p, 1]
             lam_n, lam_e = eigenvalues(g, c_n, c_e)  # (6)
             ex, ey = -ny, nx  # (5)
@@ -141,9 +148,9 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
                 lam_n = 1.0  # the relative velocity's coordinate along E's first column > 0
             vx, vy = modulated_attraction(fx, fy, ux, uy, cx, cy, ex, ey, lam_n, lam_e)  # (2)
             w_sum[p] += w
-            if combine == 2:
+            if combine == COMBINE_PRODUCT:
                 pass  # combined after this loop, per point
-            elif combine == 0:  # (7)
+            elif combine == COMBINE_LINEAR:  # (7)
                 acc[p, 0] += w * vx
                 acc[p, 1] += w * vy
             else:  # angles of the modulated relative velocities from f - u (u: "code" only)
@@ -151,25 +158,25 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
                 rx, ry = vx - shared[p, 0], vy - shared[p, 1]
                 acc[p, 0] += w * np.arctan2(bx * ry - by * rx, bx * rx + by * ry)
                 acc[p, 1] += w * np.hypot(rx, ry)
-        if repulsion == 1:
+        if repulsion == REP_REGULATED:
             reach = repulsion_range(d_hat[k], buffer[k], r_sen[k], beta)  # (11)
             delta = repulsion_strength(d_hat[k], buffer[k], r_sen[k])  # (12)
             s = repulsion_speed(g, delta, r_sen[k], reach)  # (10)
             repelled[p] = repelled[p] or s > 0.0
-            key = s if repulsion_from == 0 else -d
+            key = s if repulsion_from == FROM_LARGEST else -d
             if key > rep_key[p]:
                 rep_key[p] = key
                 rep[p, 0], rep[p, 1] = s * nx, s * ny
     xdot = np.empty((n_pts, 2))
-    if combine == 2:
+    if combine == COMBINE_PRODUCT:
         _product_modulation(f, points, point, nbr, gam, normal, poses, vel, c_n, c_e,
                             neighbor_velocity, cutoff, modulation, acc)
     for p in range(n_pts):
         vx, vy = f[p, 0], f[p, 1]
         if w_sum[p] > 0.0:
-            if combine == 2:
+            if combine == COMBINE_PRODUCT:
                 vx, vy = acc[p, 0], acc[p, 1]
-            elif combine == 0:
+            elif combine == COMBINE_LINEAR:
                 vx, vy = acc[p, 0] / w_sum[p], acc[p, 1] / w_sum[p]
             else:
                 a, mag = acc[p, 0] / w_sum[p], acc[p, 1] / w_sum[p]
@@ -181,7 +188,7 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
         xdot[p, 0], xdot[p, 1] = vx, vy
         if weight[p] == 0.0:
             weight[p] = 1.0
-    if repulsion == 2:  # Safe-HDSM: a reflex against approaching, from the receiver's view
+    if repulsion == REP_SAFETY:  # Safe-HDSM: a reflex against approaching, from the receiver's view
         for r in range(len(point)):
             p, i = point[r], robot[r]
             nx, ny = normal[r, 0], normal[r, 1]
@@ -195,7 +202,7 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
             if s > rep_key[p]:
                 rep_key[p] = s
                 rep[p, 0], rep[p, 1] = s * nx, s * ny
-    if repulsion == 3:  # the public code's Safe-HDSM: from the nearest neighbour, approaching or not
+    if repulsion == REP_CODE_SAFETY:  # the public code's Safe-HDSM: from the nearest neighbour, approaching or not
         for r in range(len(point)):
             p, i = point[r], robot[r]
             d = max(dist[r], _MIN_DISTANCE)
@@ -262,7 +269,7 @@ def _product_modulation(f, points, point, nbr, gam, normal, poses, vel, c_n, c_e
         rows, g = rows[keep], g[keep]
         w = obstacle_weights(g)
         ux, uy = 0.0, 0.0
-        if neighbor_velocity != 2:
+        if neighbor_velocity != NBR_NONE:
             for j in range(len(rows)):
                 k = nbr[rows[j]]
                 vx, vy = rigid_velocity(vel[k, 0], vel[k, 1], vel[k, 2],

@@ -1,7 +1,7 @@
 """CBF-MPC: duality-based control barrier functions between polytopes in an NMPC (baseline).
 
 Thirugnanam, Zeng, Sreenath, ICRA 2022 (arXiv 2109.12313), adapted to decentralized
-omni-directional polygon robots: every robot solves its own NLP (`cbf_mpc_nlp`) each step.
+omni-directional polygon robots: every robot solves its own NLP (`cbf_mpc.nlp`) each step.
 
 Slots: up to K = `max_neighbors` robots within the sensing radius (polygon distance), the K
 nearest, each with P_max slots (P_max: most convex pieces of any robot), plus one slot per
@@ -30,12 +30,18 @@ import time
 
 import numpy as np
 
-from coord.collision import convex_pieces
 from coord.controllers.base import Command, StepInfo, register
-from coord.controllers.cbf_mpc_dual import Piece, dual_distance
-from coord.controllers.cbf_mpc_nlp import CBFMPCConfig, _problem, _run, _status, rhs_terms
-from coord.geometry import wrap_angle
-from coord.world import World
+from coord.controllers.cbf_mpc.dual import Piece, dual_distance
+from coord.controllers.cbf_mpc.nlp import (
+    CBFMPCConfig,
+    cached_problem,
+    rhs_terms,
+    run_solver,
+    shared_status,
+)
+from coord.sim.collision import convex_pieces
+from coord.sim.geometry import wrap_angle
+from coord.sim.world import World
 
 __all__ = ["CBFMPC", "CBFMPCConfig"]
 
@@ -66,7 +72,7 @@ class CBFMPC:
         self.problems, self.built = [], 0
         self.pending_build = np.zeros(world.n)  # reported with each robot's first call
         for i, poly in enumerate(world.polygons):
-            prob, new = _problem(cfg, self.pieces[i], poly.circumradius, n_slots, m_max)
+            prob, new = cached_problem(cfg, self.pieces[i], poly.circumradius, n_slots, m_max)
             self.problems.append(prob)
             self.built += new
             self.pending_build[i] = prob.build_s if new else 0.0
@@ -221,13 +227,13 @@ class CBFMPC:
         iters = 0
         for kind in attempts:
             extra = {"lam_x0": lam_x, "lam_g0": lam_g} if kind == "warm" else {}
-            ok, status, n_it, sol = _run(prob.solvers[kind], dict(self.last_args, **extra))
+            ok, status, n_it, sol = run_solver(prob.solvers[kind], dict(self.last_args, **extra))
             iters += n_it
             if ok:
                 break
         solve_s, cpu_s = time.perf_counter() - t0, time.process_time() - c0
         self.solve_s.append(solve_s)
-        call = {"robot": i, "status": _status(ok, status), "return_status": status,
+        call = {"robot": i, "status": shared_status(ok, status), "return_status": status,
                 "success": ok, "build_s": self.pending_build[i], "solve_s": solve_s,
                 "cpu_s": cpu_s, "iterations": iters,
                 "attempts": attempts[:attempts.index(kind) + 1],

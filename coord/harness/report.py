@@ -20,10 +20,10 @@ except ModuleNotFoundError:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 from coord.errors import CoordError
-from coord.metrics import aggregate
-from coord.store import canonical_params, git_revision, package_versions
+from coord.harness.metrics import aggregate
+from coord.harness.store import canonical_params, git_revision, package_versions
 
-PAPER_TABLES_PATH = Path(__file__).resolve().parents[1] / "results" / "paper_tables.toml"
+PAPER_TABLES_PATH = Path(__file__).resolve().parents[2] / "results" / "paper_tables.toml"
 METHOD_NAMES = {"polytopic_vo": "Polytopic-VO", "cbf_mpc": "CBF-MPC", "dsm": "DSM", "vpf": "VPF",
                 "safe_hdsm": "Safe-HDSM", "vpfm": "VPFM", "vpfm_qp": "VPFM-QP"}
 KEY_PARAMS = {"radius_m": "radius", "density_pct": "density"}

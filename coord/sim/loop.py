@@ -14,11 +14,11 @@ from typing import Any
 
 import numpy as np
 
-from coord import metrics
-from coord import scenario as scenarios
-from coord.collision import TOUCH_TOL, CollisionWorld
 from coord.controllers import Controller, make_controller
-from coord.world import World
+from coord.sim import record as records
+from coord.sim import scenarios
+from coord.sim.collision import TOUCH_TOL, CollisionWorld
+from coord.sim.world import World
 
 
 @dataclass
@@ -82,13 +82,13 @@ def simulate(world: World, controller: Controller, dt: float, steps: int, *,
         if now.all():
             outcome = "converged"
             break
-    record = metrics.episode_metrics(
+    record = records.episode_metrics(
         outcome=outcome, steps=done, dt=dt, converged_final=world.converged(),
         path_length=path, straight_distance=np.hypot(*(start[:, :2] - world.targets[:, :2]).T),
         first_arrival_step=arrival, controller_seconds=np.asarray(ctrl_s),
         min_clearance=min_clear)
     if calls:
-        record["solver"] = metrics.solver_summary(calls)
+        record["solver"] = records.solver_summary(calls)
     if calls or fallbacks:
         record["fallbacks"] = fallbacks
     return Episode(record=record, world=world, start=start,

@@ -21,11 +21,11 @@ from typing import Any
 import numpy as np
 
 import solvers
-from coord import scenario as scenarios
 from coord.controllers import make_controller
-from coord.controllers.vpfm_qp import CONE_BACKENDS
+from coord.controllers.qp.vpfm_qp import CONE_BACKENDS
+from coord.sim import scenarios
 
-SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "dense_hexagons.toml"
+SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "dense_hexagons.toml"
 DIRECT = ("osqp", "clarabel")
 BLOCK_BATCH = ("clarabel",)  # back-ends whose solve_batch is one block-diagonal problem
 EXTRA = (("realtime", "single"), ("default", "batch"), ("realtime", "batch"))

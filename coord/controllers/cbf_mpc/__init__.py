@@ -1,0 +1,1 @@
+"""CBF-MPC: the controller, its NLP and the dual distance barrier."""

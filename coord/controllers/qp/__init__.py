@@ -1,0 +1,1 @@
+"""VPFM's fusion step (17) as a QP."""

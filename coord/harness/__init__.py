@@ -1,0 +1,1 @@
+"""Sweeps, the result store, statistics, reports, figures, benchmarks and profiles."""

@@ -1,0 +1,113 @@
+"""What every scenario family shares: the common keys, the family registry, and helpers that
+turn a family's layout into the initial World."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from typing import Any, Literal, TypeVar
+
+import numpy as np
+import shapely
+
+from coord.errors import CoordError
+from coord.sim.geometry import Polygon
+from coord.sim.world import World
+
+FAMILIES: dict[str, type[Common]] = {}
+F = TypeVar("F", bound=type)
+
+
+def family(name: str) -> Callable[[F], F]:
+    """Register a scenario family's dataclass under `name` (the file's `family` key).
+
+    The class must have a `family: Literal[name]` field and a `build(rng) -> World` method;
+    a name registered twice is an error."""
+    def deco(cls: F) -> F:
+        if name in FAMILIES:
+            raise CoordError(f"scenario family {name!r} registered twice "
+                             f"({FAMILIES[name].__module__} and {cls.__module__})")
+        if not callable(getattr(cls, "build", None)):
+            raise CoordError(f"scenario family {name!r} ({cls.__qualname__}) has no build(rng)")
+        FAMILIES[name] = cls
+        return cls
+    return deco
+
+
+@dataclass(frozen=True)
+class Common:
+    """Keys every scenario family has (paper Sec. IV-A/B)."""
+
+    dt: float                 # integration step [s]
+    t_max: float              # time budget T_max [s]
+    sensing_radius: float     # r_sen [m]
+    buffer: float             # buffer region b [m], eq. (9)
+    tol_pos: float            # convergence tolerance on position [m] (paper 0.05)
+    tol_ang: float            # convergence tolerance on orientation [rad] (paper 0.05)
+    edge_points: str | float  # control points on edges: "none", "midpoints" or a spacing [m]
+    # Acceleration limits of every robot ("none": no limit). The paper states none; its code
+    # limits |dv| <= 10 m/s^2 dt and |d omega| <= 10 rad/s^2 dt after the speed limits.
+    accel_max: float | Literal["none"]  # linear [m/s^2]
+    alpha_max: float | Literal["none"]  # angular [rad/s^2]
+
+    def check(self) -> Iterator[tuple[str, str]]:
+        for name in ("dt", "t_max", "sensing_radius", "buffer", "tol_pos", "tol_ang"):
+            if not getattr(self, name) > 0:
+                yield name, f"must be positive, got {getattr(self, name)}"
+        for name in ("accel_max", "alpha_max"):
+            if getattr(self, name) != "none" and not getattr(self, name) > 0:
+                yield name, f"must be positive or \"none\", got {getattr(self, name)}"
+        if self.dt > self.t_max:
+            yield "dt", f"larger than t_max ({self.dt} > {self.t_max})"
+        if isinstance(self.edge_points, str) and self.edge_points not in ("none", "midpoints"):
+            yield "edge_points", f"must be 'none', 'midpoints' or a spacing, got {self.edge_points!r}"
+        if isinstance(self.edge_points, float) and not self.edge_points > 0:
+            yield "edge_points", f"spacing must be positive, got {self.edge_points}"
+
+    @property
+    def steps(self) -> int:
+        return round(self.t_max / self.dt)
+
+    def build(self, rng: np.random.Generator) -> World:
+        """The initial world of one episode, every random draw from `rng`."""
+        raise NotImplementedError
+
+
+def positive(obj: Any, *names: str) -> Iterator[tuple[str, str]]:
+    for name in names:
+        if not getattr(obj, name) > 0:
+            yield name, f"must be positive, got {getattr(obj, name)}"
+
+
+def overlapping(polygons: list[Polygon], poses: np.ndarray) -> bool:
+    """Whether any two posed polygons touch or overlap (shapely)."""
+    shapes = [p.to_shapely(q) for p, q in zip(polygons, poses)]
+    a, b = shapely.STRtree(shapes).query(shapes, predicate="intersects")
+    return bool(np.any(a != b))
+
+
+def make_world(scenario: Common, polygons: list[Polygon], poses, targets, v_max) -> World:
+    """The World of a family's polygons, poses and speed limits, with the common keys."""
+    n = len(polygons)
+    v_max = np.broadcast_to(np.asarray(v_max, float), (n,)).copy()
+    radius = np.array([p.circumradius for p in polygons])
+    return World(polygons=polygons, poses=np.asarray(poses, float),
+                 targets=np.asarray(targets, float), v_max=v_max,
+                 omega_max=v_max / radius,  # rim-speed limit: rotation alone moves no vertex faster than v_max
+                 sensing_radius=np.full(n, scenario.sensing_radius),
+                 buffer=np.full(n, scenario.buffer), edge_points=scenario.edge_points,
+                 tol_pos=scenario.tol_pos, tol_ang=scenario.tol_ang, dt=scenario.dt,
+                 accel_max=limit_value(scenario.accel_max), alpha_max=limit_value(scenario.alpha_max))
+
+
+def limit_value(value: float | str) -> float:
+    """A limit key's value: "none" is no limit (inf)."""
+    return math.inf if value == "none" else float(value)
+
+
+def grid_cells(grid: int, cell: float, n: int) -> np.ndarray:
+    """The first n centres, row by row from the top, of a grid x grid grid of cell size `cell`
+    centred on the origin."""
+    centres = -grid * cell / 2 + cell * (np.arange(grid) + 0.5)
+    return np.array([(x, -y) for y in centres for x in centres])[:n]
