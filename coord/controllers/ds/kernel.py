@@ -8,10 +8,14 @@ between the methods is a switch here (`Switches`), not a copy of the math.
 
 from __future__ import annotations
 
+import hashlib
+import inspect
+import sys
 from typing import NamedTuple
 
 import numba
 import numpy as np
+from numba.core.dispatcher import Dispatcher
 
 from coord.controllers.ds.fields import (
     attraction,
@@ -87,12 +91,12 @@ def point_velocities(world: World, prox: Proximity, attractors: np.ndarray,
                      world.poses[:, 1] - world.targets[:, 1])  # shared by local communication
     f_max = world.v_max[world.control_owner] if sw.saturate_attraction else np.full(
         len(prox.points), np.inf)
-    return _kernel(prox.points, attractors, f_max, prox.point, prox.robot, prox.neighbor,
+    return _KERNEL(prox.points, attractors, f_max, prox.point, prox.robot, prox.neighbor,
                    prox.distance, prox.normal, world.poses, world.velocities, world.buffer,
                    world.sensing_radius, d_hat, *sw)
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(nogil=True)  # not cached itself: compiled into the stamped entry point below
 def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, vel, buffer, r_sen,
             d_hat, modulation, repulsion, distance, c_n, c_e, beta, no_tail_effect, cutoff,
             radial_basis, neighbor_velocity, combine, repulsion_from, saturate_attraction,
@@ -218,7 +222,7 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
     return xdot, weight, repelled
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(nogil=True)  # compiled only into the stamped entry point
 def _code_velocity(points, point, nbr, gam, w_row, normal, poses, vel, cutoff,
                    out):  # pragma: no cover
     """The public code's neighbour velocity in (2): one per control point, the mean over the
@@ -243,7 +247,7 @@ def _code_velocity(points, point, nbr, gam, w_row, normal, poses, vel, cutoff,
             out[p, 1] /= w_sum[p]
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(nogil=True)  # compiled only into the stamped entry point
 def _product_modulation(f, points, point, nbr, gam, normal, poses, vel, c_n, c_e,
                         neighbor_velocity, cutoff, modulation, out):  # pragma: no cover
     """Ref. [23]'s combination: v = prod_k M_k (f - u) + u, each M_k with eigenvalues
@@ -281,3 +285,47 @@ def _product_modulation(f, points, point, nbr, gam, normal, poses, vel, c_n, c_e
             lam_n, lam_e = eigenvalues(g[j], c_n * w[j], c_e * w[j])  # (6)
             vx, vy = modulate(vx, vy, nx, ny, -ny, nx, lam_n, lam_e)  # (4)(5)
         out[p, 0], out[p, 1] = vx + ux, vy + uy  # (2)
+
+
+def inlined_sources(module_name: str = __name__) -> list[str]:
+    """Source files of every module whose numba functions `module_name` calls, transitively
+    (itself included), sorted."""
+    seen, todo = set(), [module_name]
+    while todo:
+        mod = sys.modules[todo.pop()]
+        if mod.__name__ in seen:
+            continue
+        seen.add(mod.__name__)
+        todo += [v.py_func.__module__ for v in vars(mod).values() if isinstance(v, Dispatcher)]
+    return sorted(inspect.getfile(sys.modules[m]) for m in seen)
+
+
+def sources_stamp(paths: list[str]) -> str:
+    """sha256 over the contents of `paths`."""
+    h = hashlib.sha256()
+    for path in paths:
+        with open(path, "rb") as fh:
+            h.update(fh.read())
+    return h.hexdigest()
+
+
+def _stamped_entry(stamp: str):
+    """The kernel's cached entry point. numba keys a cache entry on the function's own file
+    and on the contents of its closure, not on the files of the functions it inlines; the
+    closure holds `stamp`, so an edit of any inlined source gives a new key (a recompile)."""
+
+    @numba.njit(cache=True, nogil=True)
+    def kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, vel, buffer,
+               r_sen, d_hat, modulation, repulsion, distance, c_n, c_e, beta, no_tail_effect,
+               cutoff, radial_basis, neighbor_velocity, combine, repulsion_from,
+               saturate_attraction, gamma_crit_lo, gamma_crit_hi):  # pragma: no cover
+        stamp  # noqa: B018 - a closure variable, so part of numba's cache key
+        return _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, vel,
+                       buffer, r_sen, d_hat, modulation, repulsion, distance, c_n, c_e, beta,
+                       no_tail_effect, cutoff, radial_basis, neighbor_velocity, combine,
+                       repulsion_from, saturate_attraction, gamma_crit_lo, gamma_crit_hi)
+
+    return kernel
+
+
+_KERNEL = _stamped_entry(sources_stamp(inlined_sources()))

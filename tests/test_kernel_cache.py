@@ -1,0 +1,51 @@
+"""The DS kernel's numba cache follows the sources it inlines (`coord/controllers/ds/fields.py`).
+
+numba keys a cached function on its own file only; the kernel inlines the paper's equations
+from another file, so without a key over those sources an edit of an equation would run
+against the old compiled kernel.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+_PROBE = """
+import numpy as np
+from coord.controllers import make_controller
+from coord.controllers.ds.kernel import point_velocities
+from coord.sim import scenarios
+from coord.sim.proximity import sense
+sc = scenarios.load({scenario!r}, {{"radius": 0.9}})
+world = scenarios.build(sc, np.random.default_rng(0))
+ctrl = make_controller("vpfm", {{}})
+prox = sense(world)
+xdot, _, _ = point_velocities(world, prox, world.control_targets(), ctrl.switches)
+print(repr(float(np.abs(xdot).sum())))
+"""
+
+
+def _probe(tree: Path) -> float:
+    env = {**os.environ, "PYTHONPATH": str(tree), "OPENBLAS_NUM_THREADS": "1"}
+    env.pop("NUMBA_CACHE_DIR", None)  # the in-tree cache beside each source
+    code = _PROBE.format(scenario=str(ROOT / "scenarios" / "antipodal.toml"))
+    out = subprocess.run([sys.executable, "-c", code], cwd=tree, env=env, capture_output=True,
+                         text=True, timeout=600, check=True)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def test_editing_an_inlined_equation_recompiles_the_cached_kernel(tmp_path):
+    shutil.copytree(ROOT / "coord", tmp_path / "coord")  # with its warm numba caches
+    before = _probe(tmp_path)
+    fields = tmp_path / "coord" / "controllers" / "ds" / "fields.py"
+    text = fields.read_text()
+    old = "return hx - x, hy - y"  # the attraction (1)
+    assert old in text
+    fields.write_text(text.replace(old, "return 2.0 * (hx - x), 2.0 * (hy - y)"))
+    after = _probe(tmp_path)
+    assert after != before
