@@ -1,4 +1,4 @@
-"""The `coord` command: run | sweep | table | bench | profile.
+"""The `coord` command: run | sweep | table | report | bench | profile.
 
 A user's mistake exits with status 2 and one line on stderr, never a traceback.
 """
@@ -56,6 +56,11 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--db", default=DEFAULT_DB, help=f"results database (default {DEFAULT_DB})")
     t.add_argument("--experiment", action="append", help="only these experiments")
     t.add_argument("--out", metavar="DIR", help="also write DIR/<experiment>.md and .csv")
+
+    o = sub.add_parser("report", help="the reproduction report: tables, figures, README section")
+    o.add_argument("--db", default=DEFAULT_DB, help=f"results database (default {DEFAULT_DB})")
+    o.add_argument("--out", default="results", metavar="DIR",
+                   help="where tables, figures/ and README.md go (default results)")
 
     b = sub.add_parser("bench", help="controller time per iteration")
     b.add_argument("--json", action="store_true", help="one JSON object per case and line")
@@ -172,6 +177,16 @@ def _cmd_table(a: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_report(a: argparse.Namespace) -> int:
+    from coord.harness.reproduction import write_report
+
+    if not Path(a.db).exists():
+        raise CoordError("no such results database", file=a.db)
+    paths = write_report(a.db, a.out)
+    print(f"wrote {len(paths)} files into {a.out}", file=sys.stderr)
+    return 0
+
+
 def _print_rows(rows: list[dict], as_json: bool, fmt) -> None:
     """One JSON object per row and line, or the formatted text table."""
     if as_json:
@@ -209,7 +224,7 @@ def _cmd_profile(a: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    commands: dict[str, Any] = {"run": _cmd_run, "sweep": _cmd_sweep, "table": _cmd_table,
+    commands: dict[str, Any] = {"run": _cmd_run, "sweep": _cmd_sweep, "table": _cmd_table, "report": _cmd_report,
                                 "bench": _cmd_bench, "profile": _cmd_profile}
     try:
         args = _parser().parse_args(argv)

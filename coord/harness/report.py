@@ -1,7 +1,8 @@
 """Markdown tables in the paper's layout (ours next to the paper's numbers) and tidy CSV.
 
 A *group* is ``{"method": str, "params": dict, "agg": aggregate(...)}``, optionally with
-``"versions"`` (list of version dicts) and ``"git_revs"`` (list of str) for the footer;
+``"records"`` (its episode records, for figures), ``"versions"`` (list of version dicts) and
+``"git_revs"`` (list of str) for the footer;
 ``group_records`` builds groups from ``ResultStore.records()`` rows.
 """
 
@@ -109,8 +110,9 @@ def group_records(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
             if it.get("versions") and it["versions"] not in versions:
                 versions.append(it["versions"])
         revs = sorted({it["git_rev"] for it in items if it.get("git_rev")})
+        records = [it["record"] for it in items]
         groups.append({"method": method, "params": items[0]["params"],
-                       "agg": aggregate([it["record"] for it in items]),
+                       "agg": aggregate(records), "records": records,
                        "versions": versions, "git_revs": revs})
     return groups
 
@@ -214,7 +216,8 @@ def _label(group: dict[str, Any] | None, method: str, key: str | None, dup: bool
     return f"{name} ({extras})" if extras else name
 
 
-def _cpu() -> str:
+def cpu_name() -> str:
+    """The CPU's model name (or the platform's best guess)."""
     try:
         with open("/proc/cpuinfo", encoding="utf-8") as fh:
             for line in fh:
@@ -235,7 +238,7 @@ def _footer(groups: list[dict[str, Any]], date: str | None) -> str:
     distinct = [v for i, v in enumerate(versions) if v not in versions[:i]]
     vtext = "; ".join(", ".join(f"{k} {v}" for k, v in sorted(d.items()) if v) for d in distinct)
     return (f"Generated {date or _dt.date.today().isoformat()} | git {', '.join(revs) or '-'}"
-            f" | CPU {_cpu()} | {vtext}")
+            f" | CPU {cpu_name()} | {vtext}")
 
 
 def markdown_table(table_id: str, groups: list[dict[str, Any]], paper: dict[str, Any], *,

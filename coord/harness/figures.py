@@ -1,0 +1,285 @@
+"""Figures of the reproduction report, per paper table, drawn from grouped store rows
+(`report.group_records`, which carry each group's episode ``records``) and the paper's rows.
+
+- ``outcomes``: stacked bars of converged / deadlock / collision per configuration and key
+  value, each segment with its 95 % Wilson interval, the paper's values as markers beside ours;
+- ``spread``: box plots (outliers shown, n stated) of convergence time and distance ratio over
+  converged runs, and the distance ratio on the runs that all compared configurations
+  converged on (same episode seeds), the paper's mean +- std beside them;
+- ``tpi``: controller time per iteration on a log axis beside the paper's.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from coord.errors import CoordError
+from coord.harness.metrics import wilson_interval
+from coord.harness.report import KEY_PARAMS, method_display
+
+OUTCOME_COLORS = {"converged": "#4c9a2a", "deadlock": "#f0a030", "collision": "#c8372d"}
+PAIRED_MIN_RUNS = 20   # configurations with fewer runs stay out of the paired comparison
+PAIRED_MIN_SCR = 0.5   # ... and so do those converging in fewer than half of their runs
+
+
+def key_param(key: str | None) -> str | None:
+    """The params name of a paper table's key (``radius_m`` -> ``radius``)."""
+    return KEY_PARAMS.get(key, key) if key else None
+
+
+def config_tag(params: dict[str, Any], key: str | None) -> str:
+    """A short name of a configuration: what differs from the paper's equations."""
+    skip = {key, key_param(key)}
+    extras = {k: v for k, v in params.items() if k not in skip}
+    opts = {k.split(".", 1)[1] for k in extras if "." in k}
+    scen = {k: v for k, v in extras.items() if "." not in k}
+    parts = []
+    if {"code_output_filter", "stop_when_converged"} <= opts:
+        parts.append("public code")
+        scen = {k: v for k, v in scen.items() if k not in ("accel_max", "alpha_max")}
+    elif opts & {"radial_basis", "combine", "repulsion_from", "no_tail_effect"}:
+        parts.append("code field")
+    elif opts:
+        parts.append(", ".join(f"{k}={v}" if v is not True else k for k, v in sorted(
+            (k.split(".", 1)[1], v) for k, v in extras.items() if "." in k)))
+    if "accel_max" in scen:
+        parts.append(f"accel {scen.pop('accel_max'):g}")
+        scen.pop("alpha_max", None)
+    if "start_assignment" in scen:
+        parts.append(f"{scen.pop('start_assignment')} swaps")
+    parts += [f"{k}={v}" for k, v in sorted(scen.items())]
+    return ", ".join(parts) if parts else "paper eqs"
+
+
+def label(group: dict[str, Any], key: str | None) -> str:
+    """``VPFM`` or ``VPFM (accel 10)``."""
+    tag = config_tag(group["params"], key)
+    name = method_display(group["method"])
+    return name if tag == "paper eqs" else f"{name} ({tag})"
+
+
+def by_key(groups: list[dict[str, Any]], key: str | None,
+           order: list[str] | None = None) -> list[tuple[Any, list[dict]]]:
+    """Groups split by their key value (one ``(None, groups)`` for a table without a key),
+    each list in the methods' ``order`` (the paper's), the paper's equations first."""
+    order = order or []
+
+    def rank(g: dict[str, Any]) -> tuple[Any, ...]:
+        m = g["method"]
+        tag = config_tag(g["params"], key)
+        return (order.index(m) if m in order else len(order), m, tag != "paper eqs", tag)
+
+    if key is None:
+        return [(None, sorted(groups, key=rank))]
+    values = sorted({g["params"].get(key_param(key)) for g in groups}, key=lambda v: (v is None, v))
+    return [(v, sorted([g for g in groups if g["params"].get(key_param(key)) == v], key=rank))
+            for v in values]
+
+
+def paper_row(paper_rows: list[dict[str, Any]], method: str, key: str | None,
+              value: Any) -> dict[str, Any] | None:
+    for row in paper_rows:
+        if row["method"] == method and (key is None or (
+                value is not None and math.isclose(row[key], value))):
+            return row
+    return None
+
+
+def outcome_shares(records: list[dict[str, Any]]) -> dict[str, tuple[float, float, float]]:
+    """Per outcome: (rate, Wilson lo, Wilson hi)."""
+    n = len(records)
+    out = {}
+    for name in OUTCOME_COLORS:
+        k = sum(1 for r in records if r["outcome"] == name)
+        out[name] = (k / n, *wilson_interval(k, n)) if n else (0.0, 0.0, 0.0)
+    return out
+
+
+def paper_shares(row: dict[str, Any] | None) -> dict[str, float] | None:
+    """The paper's outcome rates as fractions (converged = scr, or 100 - coll - dead)."""
+    if row is None or "coll" not in row or "dead" not in row:
+        return None
+    conv = row.get("scr", max(0.0, 100.0 - row["coll"] - row["dead"]))
+    return {"converged": conv / 100, "deadlock": row["dead"] / 100,
+            "collision": row["coll"] / 100}
+
+
+def converged_values(records: list[dict[str, Any]], field: str,
+                     seeds: set[int] | None = None) -> list[float]:
+    return [float(r[field]) for r in records if r["outcome"] == "converged"
+            and r.get(field) is not None and (seeds is None or r.get("seed") in seeds)]
+
+
+def paired_seeds(groups: list[dict[str, Any]]) -> tuple[set[int], list[dict[str, Any]]]:
+    """Seeds every compared configuration converged on, and the compared configurations
+    (at least PAIRED_MIN_RUNS runs, SCR at least PAIRED_MIN_SCR)."""
+    chosen = [g for g in groups if len(g["records"]) >= PAIRED_MIN_RUNS
+              and sum(r["outcome"] == "converged" for r in g["records"])
+              >= PAIRED_MIN_SCR * len(g["records"])]
+    sets = [{r.get("seed") for r in g["records"] if r["outcome"] == "converged"} for g in chosen]
+    return (set.intersection(*sets) if sets else set()), chosen
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: Path) -> None:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=110)
+    except (OSError, ValueError) as exc:
+        raise CoordError(f"cannot write the figure ({exc})", file=str(path)) from None
+    finally:
+        _plt().close(fig)
+
+
+def _panel_title(key: str | None, value: Any, paper_rows: list[dict[str, Any]]) -> str:
+    if key is None:
+        return ""
+    dens = [r.get("density_pct") for r in paper_rows if value is not None
+            and math.isclose(r[key], value) and "density_pct" in r]
+    return f"{key_param(key)} = {value:g}" + (f" (density {dens[0]:g} %)" if dens else "")
+
+
+def outcomes_figure(groups: list[dict[str, Any]], table: dict[str, Any], path: Path) -> None:
+    """Stacked outcome bars with Wilson intervals; paper markers to the right of each bar."""
+    plt = _plt()
+    key, rows = table.get("key"), table.get("row", [])
+    panels = by_key(groups, key, list(dict.fromkeys(r["method"] for r in rows)))
+    fig, axes = plt.subplots(1, len(panels), squeeze=False,
+                             figsize=(2.0 + 0.55 * max(len(g) for _, g in panels) * len(panels), 5.2))
+    for ax, (value, gs) in zip(axes[0], panels):
+        for i, g in enumerate(gs):
+            base = 0.0
+            for name, (rate, lo, hi) in outcome_shares(g["records"]).items():
+                ax.bar(i, rate, 0.6, bottom=base, color=OUTCOME_COLORS[name],
+                       label=name if i == 0 else None)
+                if rate > 0 or hi > 0:
+                    ax.errorbar(i - 0.12, base + rate, yerr=[[rate - lo], [hi - rate]],
+                                fmt="none", ecolor="k", elinewidth=0.8, capsize=2)
+                base += rate
+            ps = paper_shares(paper_row(rows, g["method"], key, value))
+            if ps is not None:
+                top = 0.0
+                for name, marker in (("converged", "D"), ("deadlock", "v")):
+                    top += ps[name]
+                    ax.plot(i + 0.38, min(top, 1.0), marker, color=OUTCOME_COLORS[name],
+                            mec="k", ms=6, label=f"paper: {name} (top)" if i == 0 else None)
+        ax.set_xticks(range(len(gs)), [f"{label(g, key)}\nn={len(g['records'])}" for g in gs],
+                      rotation=60, ha="right", fontsize=7)
+        ax.set_ylim(0, 1.05)
+        ax.set_ylabel("share of runs")
+        ax.set_title(_panel_title(key, value, rows), fontsize=9)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper center", ncol=5, fontsize=7, frameon=False)
+    fig.suptitle(f"{table.get('title', '')}: outcomes (bars: ours, 95 % Wilson intervals; "
+                 "markers: the paper)", fontsize=9, y=0.93)
+    fig.tight_layout(rect=(0, 0, 1, 0.9))
+    _save(fig, path)
+
+
+def _boxes(ax, data: list[list[float]], labels: list[str], paper: list[list[float] | None],
+           ylabel: str) -> None:
+    pos = np.arange(len(data))
+    shown = [d if d else [np.nan] for d in data]
+    ax.boxplot(shown, positions=pos, widths=0.5, showfliers=True,
+               flierprops={"markersize": 2.5, "alpha": 0.6})
+    for i, p in enumerate(paper):
+        if p is not None:
+            ax.errorbar(i + 0.35, p[0], yerr=p[1], fmt="D", color="#1f5fa8", ms=4, capsize=2,
+                        label="paper mean ± std" if i == min(j for j, q in enumerate(paper)
+                                                             if q is not None) else None)
+    ax.set_xticks(pos, [f"{lab}\nn={len(d)}" for lab, d in zip(labels, data)], rotation=60,
+                  ha="right", fontsize=7)
+    ax.set_ylabel(ylabel, fontsize=8)
+
+
+def spread_figure(groups: list[dict[str, Any]], table: dict[str, Any], path: Path) -> None:
+    """Rows: key values; columns: T_conv, distance ratio (converged runs), distance ratio on
+    the seeds all compared configurations converged on."""
+    plt = _plt()
+    key, rows = table.get("key"), table.get("row", [])
+    panels = by_key(groups, key, list(dict.fromkeys(r["method"] for r in rows)))
+    width = max(len(g) for _, g in panels)
+    fig, axes = plt.subplots(len(panels), 3, squeeze=False,
+                             figsize=(3 * (1.2 + 0.42 * width), 4.4 * len(panels)))
+    for row_axes, (value, gs) in zip(axes, panels):
+        labels = [label(g, key) for g in gs]
+        prows = [paper_row(rows, g["method"], key, value) for g in gs]
+        t = [converged_values(g["records"], "t_conv_s") for g in gs]
+        _boxes(row_axes[0], t, labels, [p.get("t_conv") if p else None for p in prows],
+               "convergence time [s]")
+        d = [[100 * x for x in converged_values(g["records"], "dist_ratio")] for g in gs]
+        pd = [p.get("dist_ratio") if p else None for p in prows]
+        _boxes(row_axes[1], d, labels, pd, "distance ratio [%]")
+        seeds, chosen = paired_seeds(gs)
+        dc = [[100 * x for x in converged_values(g["records"], "dist_ratio", seeds)]
+              for g in chosen]
+        _boxes(row_axes[2], dc, [label(g, key) for g in chosen],
+               [pd[gs.index(g)] for g in chosen], "distance ratio [%]")
+        title = _panel_title(key, value, rows)
+        row_axes[0].set_title(f"{title}\nconverged runs", fontsize=8)
+        row_axes[1].set_title(f"{title}\nconverged runs", fontsize=8)
+        row_axes[2].set_title(f"{title}\nthe {len(seeds)} seeds all of these converged on"
+                              f"\n(>= {PAIRED_MIN_RUNS} runs, SCR >= {PAIRED_MIN_SCR:.0%})",
+                              fontsize=8)
+        if any(p is not None for p in pd):
+            row_axes[1].legend(fontsize=7)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def tpi_figure(groups: list[dict[str, Any]], table: dict[str, Any], path: Path) -> None:
+    """Mean controller time per iteration (all robots) per configuration, log axis; the
+    paper's beside it."""
+    plt = _plt()
+    key, rows = table.get("key"), table.get("row", [])
+    panels = by_key(groups, key, list(dict.fromkeys(r["method"] for r in rows)))
+    fig, axes = plt.subplots(1, len(panels), squeeze=False, sharey=True,
+                             figsize=(2.0 + 0.5 * max(len(g) for _, g in panels) * len(panels), 4.8))
+    for ax, (value, gs) in zip(axes[0], panels):
+        marked = False
+        for i, g in enumerate(gs):
+            tpi = [float(r["tpi_s"]) for r in g["records"] if r.get("tpi_s")]
+            if tpi:
+                ax.bar(i - 0.18, np.mean(tpi), 0.36, color="#4c72b0",
+                       label="ours (2-core VM, sweep)" if i == 0 else None)
+            p = paper_row(rows, g["method"], key, value)
+            if p and p.get("tpi"):
+                ax.bar(i + 0.18, p["tpi"][0], 0.36, color="#bbbbbb", hatch="//",
+                       label=None if marked else "paper (i7-13700)")
+                marked = True
+        ax.set_yscale("log")
+        ax.set_xticks(range(len(gs)), [label(g, key) for g in gs], rotation=60, ha="right",
+                      fontsize=7)
+        ax.set_title(_panel_title(key, value, rows), fontsize=9)
+        ax.grid(axis="y", which="major", alpha=0.3)
+    axes[0][0].set_ylabel("time per iteration [s]")
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle(f"{table.get('title', '')}: controller time per iteration", fontsize=9)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+FIGURES = {"outcomes": outcomes_figure, "spread": spread_figure, "tpi": tpi_figure}
+
+
+def write_figures(table_id: str, groups: list[dict[str, Any]], table: dict[str, Any],
+                  directory: str | Path) -> list[Path]:
+    """Write ``DIR/<table_id>_<figure>.png`` for every figure; returns the paths."""
+    paths = []
+    for name, draw in FIGURES.items():
+        path = Path(directory) / f"{table_id}_{name}.png"
+        draw(groups, table, path)
+        paths.append(path)
+    return paths
