@@ -190,6 +190,10 @@ def outcomes_figure(groups: list[dict[str, Any]], table: dict[str, Any], path: P
 
 def _boxes(ax, data: list[list[float]], labels: list[str], paper: list[list[float] | None],
            ylabel: str) -> None:
+    ax.set_ylabel(ylabel, fontsize=8)
+    if not data:
+        ax.text(0.5, 0.5, "no configuration to compare", ha="center", transform=ax.transAxes)
+        return
     pos = np.arange(len(data))
     shown = [d if d else [np.nan] for d in data]
     ax.boxplot(shown, positions=pos, widths=0.5, showfliers=True,
@@ -201,7 +205,6 @@ def _boxes(ax, data: list[list[float]], labels: list[str], paper: list[list[floa
                                                              if q is not None) else None)
     ax.set_xticks(pos, [f"{lab}\nn={len(d)}" for lab, d in zip(labels, data)], rotation=60,
                   ha="right", fontsize=7)
-    ax.set_ylabel(ylabel, fontsize=8)
 
 
 def spread_figure(groups: list[dict[str, Any]], table: dict[str, Any], path: Path) -> None:
