@@ -176,7 +176,8 @@ def test_assembly_parts_targets_and_starts() -> None:
     assert {len(p["vertices"]) for p in sc.part} <= set(range(6, 15))
     targets = _shapes(w, w.targets)
     assert _no_overlap(targets)
-    assert _min_gap(targets) == pytest.approx(0.189, abs=1e-3)  # FACTS.md
+    # the parts of the paper's public code (GitHub Mikasatlx/VPFM-BioRob-EPFL) at their targets
+    assert _min_gap(targets) == pytest.approx(0.189, abs=1e-3)
     starts = _shapes(w, w.poses)
     assert _no_overlap(starts)
     np.testing.assert_allclose(w.poses[:, 2], np.pi / 4, atol=1e-12)

@@ -19,7 +19,9 @@ from coord.errors import CoordError
 from coord.sim import scenarios
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
-# The paper's public code measured on this 2-core machine (FACTS.md), seconds per iteration.
+# The paper's public code (GitHub Mikasatlx/VPFM-BioRob-EPFL) timed on this project's 2-core
+# machine, one run at a time: seconds per iteration, summed over all robots (its cost is
+# centralized), most of it rebuilding shapely polygons for the point distances.
 PAPER_CODE_TPI = {"antipodal_10": (0.24, 0.34), "hexagons_19": (0.55, 0.93)}
 PAPER_CODE_METHODS = ("vpfm", "vpf", "dsm", "safe_hdsm")  # the methods the public code has
 

@@ -20,8 +20,9 @@ from coord.sim.world import World, limit_speed
 
 @dataclass(frozen=True)
 class CodeOutput:
-    """The public code's output stage, which all four of its methods share (FACTS.md); off by
-    default."""
+    """The output stage of the paper's public code (GitHub Mikasatlx/VPFM-BioRob-EPFL), which
+    its four methods share: the velocity clipped to 0.6 m/s and 1.5 rad/s, then low-pass
+    filtered 0.75 new + 0.25 old (the paper mentions neither); off by default."""
 
     code_output_filter: bool = False  # code: clip to 0.6 m/s, 1.5 rad/s, then 0.75 low-pass
     stop_when_converged: bool = False  # code: converged robots on which no repulsion acts

@@ -32,7 +32,8 @@ class VPFMConfig(CodeModulation, CodeOutput):
     c_e: float = 1.0  # tangent modulation strength, eq. (6) (paper: 1)
     beta: float = 0.01  # eq. (9)(11); the paper says only "small, -> 0+": our choice
     repulsion: bool = True  # eq. (10)-(13); False leaves the modulated attraction only
-    # --- departures of the paper's public code (FACTS.md), each off by default ---
+    # --- departures of the paper's public code (GitHub Mikasatlx/VPFM-BioRob-EPFL) from the
+    # paper, each off by default ---
     # code ("code"): one neighbour velocity per point, weighted over the modulating neighbours,
     # 1.3 e^-(Gamma-1) x the approaching normal part of the linear velocity plus e^-(Gamma-1) x
     # the rotational part; "approaching_normal": each neighbour's point velocity's normal part
