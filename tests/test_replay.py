@@ -1,0 +1,57 @@
+"""`coord` behaves as before on the same inputs: stored episodes of results/results.db run
+again give the same record (timing fields aside)."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+from coord.harness.store import ResultStore
+from coord.sim import scenarios
+from coord.sim.loop import run_episode
+
+ROOT = Path(__file__).resolve().parents[1]
+TIMING = {"tpi_s", "tpi_std_s"}
+CASES = [("table1", "vpfm", {"radius": 0.1}, "antipodal.toml"),
+         ("table2", "vpfm", {"radius": 0.1}, "dense_hexagons.toml"),
+         ("table2", "vpf", {"radius": 0.1}, "dense_hexagons.toml"),
+         ("table2", "vpfm", {"radius": 0.4}, "dense_hexagons.toml"),
+         ("table2", "safe_hdsm", {"radius": 0.4, "accel_max": 10.0, "alpha_max": 10.0,
+                                  "safe_hdsm.code_output_filter": True,
+                                  "safe_hdsm.combine": "angle",
+                                  "safe_hdsm.modulation_cutoff": 1.5,
+                                  "safe_hdsm.neighbor_velocity": "code",
+                                  "safe_hdsm.no_tail_effect": True,
+                                  "safe_hdsm.radial_basis": True, "safe_hdsm.safety": "code",
+                                  "safe_hdsm.stop_when_converged": True}, "dense_hexagons.toml"),
+         ("table3", "vpfm", {}, "auto_assembly.toml")]
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory):
+    db = tmp_path_factory.mktemp("replay") / "results.db"
+    shutil.copy(ROOT / "results" / "results.db", db)  # read-only use of the committed store
+    with ResultStore(db) as st:
+        yield st
+
+
+@pytest.mark.parametrize("experiment,method,params,scenario", CASES)
+def test_a_stored_episode_runs_again_to_the_same_record(store, experiment, method, params,
+                                                        scenario):
+    row = next(r for r in store.records(experiment, method) if r["params"] == params)
+    prefix = f"{method}."
+    ctrl = {k.removeprefix(prefix): v for k, v in params.items() if k.startswith(prefix)}
+    scen = {k: v for k, v in params.items() if not k.startswith(prefix)}
+    sc = scenarios.load(ROOT / "scenarios" / scenario, scen)
+    record = run_episode(sc, method, row["seed"], ctrl).record
+    stored = row["record"]
+    assert set(record) == set(stored)
+    for key, value in stored.items():
+        if key in TIMING:
+            continue
+        if isinstance(value, float):
+            assert record[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
+        else:
+            assert record[key] == value, key
