@@ -1,0 +1,186 @@
+"""Pinned by value against closed forms or brute force: DSM with several neighbours per point,
+the public code's options, Safe-HDSM's gain and critical range, the makespan through the
+simulator, and the solver summary's status counts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from coord.controllers import make_controller
+from coord.controllers.ds import fields
+from coord.controllers.ds.kernel import point_velocities
+from coord.sim.geometry import rectangle
+from coord.sim.loop import simulate
+from coord.sim.proximity import sense
+from coord.sim.record import solver_summary
+from coord.sim.world import World
+
+
+def _world(poses, sizes, targets=None, v_max=1.0, buffer=0.15) -> World:
+    poses = np.asarray(poses, float)
+    n = len(poses)
+    return World(polygons=[rectangle(*s) for s in sizes], poses=poses,
+                 targets=poses.copy() if targets is None else np.asarray(targets, float),
+                 v_max=np.full(n, v_max), omega_max=np.full(n, 5.0),
+                 sensing_radius=np.full(n, 2.0), buffer=np.full(n, buffer))
+
+
+def _gamma(d: float, b: float, beta: float) -> float:  # (9), written out
+    return beta * d + 1.0 if d < b else d + (beta - 1.0) * b + 1.0
+
+
+def _m(n: np.ndarray, lam_n: float, lam_e: float) -> np.ndarray:  # (4)(5), E = [n, e]
+    e = np.array([-n[1], n[0]])
+    return lam_n * np.outer(n, n) + lam_e * np.outer(e, e)
+
+
+def test_dsm_product_of_weighted_modulations_with_three_neighbours_per_point():
+    """v = M_1 M_2 M_3 f (rows in sensing order, applied last first), M_k with eigenvalues
+    1 -+ w_k / Gamma_k and w_k = prod_{i != k} (Gamma_i - 1) / ((Gamma_k - 1) + (Gamma_i - 1))."""
+    world = _world([[0, 0, 0], [0.7, 0.1, 0.3], [-0.2, 0.75, -0.4], [-0.6, -0.5, 0.2]],
+                   [(0.4, 0.4), (0.3, 0.6), (0.5, 0.3), (0.4, 0.4)])
+    ctrl = make_controller("dsm")
+    prox = sense(world)
+    attractors = prox.points + np.array([0.3, -0.2])
+    xdot, _, _ = point_velocities(world, prox, attractors, ctrl.switches)
+    checked = 0
+    for p in np.flatnonzero(world.control_owner == 0):
+        rows = np.flatnonzero(prox.point == p)
+        assert len(rows) == 3
+        g = np.array([_gamma(prox.distance[r], 0.15, 0.01) for r in rows])
+        w = np.array([np.prod([(g[i] - 1) / ((g[k] - 1) + (g[i] - 1))
+                               for i in range(3) if i != k]) for k in range(3)])
+        v = np.array([0.3, -0.2])
+        for k in reversed(range(3)):
+            v = _m(prox.normal[rows[k]], 1 - w[k] / g[k], 1 + w[k] / g[k]) @ v
+        np.testing.assert_allclose(xdot[p], v, rtol=1e-10, atol=1e-12)
+        # the order and the weights matter here: a reversed product or unit weights differ
+        rev = np.array([0.3, -0.2])
+        for k in range(3):
+            rev = _m(prox.normal[rows[k]], 1 - w[k] / g[k], 1 + w[k] / g[k]) @ rev
+        checked += np.abs(rev - v).max() > 1e-6
+    assert checked >= 4
+
+
+@pytest.mark.parametrize("neighbour_v", [[-0.4, 0.1, 0.5], [0.4, -0.1, -0.5]])
+def test_approaching_normal_neighbour_velocity_by_value(neighbour_v):
+    """neighbor_velocity = "approaching_normal": u = max(u_k . n, 0) n with u_k = v_k +
+    omega_k x (x - x_k) (3), then v = M (f - u) + u (2), eigenvalues 1 -+ 1/Gamma (6)."""
+    world = _world([[0, 0, 0], [0.7, 0.2, 0.0]], [(0.4, 0.4), (0.4, 1.2)])
+    world.velocities[1] = neighbour_v
+    ctrl = make_controller("vpfm", {"neighbor_velocity": "approaching_normal",
+                                    "repulsion": False})
+    prox = sense(world)
+    f = np.array([0.2, 0.1])
+    xdot, _, _ = point_velocities(world, prox, prox.points + f, ctrl.switches)
+    vx, vy, om = neighbour_v
+    approaching = 0
+    for p in np.flatnonzero(world.control_owner == 0):
+        (r,) = np.flatnonzero(prox.point == p)
+        n, x = prox.normal[r], prox.points[p]
+        o = x - world.poses[1, :2]
+        uk = np.array([vx - om * o[1], vy + om * o[0]])
+        u = max(uk @ n, 0.0) * n
+        approaching += uk @ n > 0
+        g = _gamma(prox.distance[r], 0.15, 0.01)
+        expected = _m(n, 1 - 1 / g, 1 + 1 / g) @ (f - u) + u
+        np.testing.assert_allclose(xdot[p], expected, rtol=1e-10, atol=1e-12)
+    assert approaching > 0 if neighbour_v[0] < 0 else approaching == 0
+
+
+def test_code_output_filter_clips_then_blends_three_quarters_new():
+    """code_output_filter: (vx, vy) scaled to |v| <= 0.6, omega clipped to 1.5, then
+    0.75 new + 0.25 current velocity."""
+    world = _world([[0, 0, 0], [5, 0, 0]], [(0.4, 0.4), (0.4, 0.4)],
+                   targets=[[2.0, 1.0, 1.0], [5.0, 0.1, -0.2]], v_max=3.0)
+    old = np.array([[0.1, -0.2, 0.3], [0.05, 0.0, -0.1]])
+    raw = make_controller("vpfm")
+    raw.reset(world, np.random.default_rng(0))
+    world.velocities[:] = old
+    xi = raw.command(world, 0.0).velocities
+    speed = np.hypot(xi[:, 0], xi[:, 1])
+    assert speed[0] > 0.6 and abs(xi[0, 2]) > 0.0 and speed[1] < 0.6  # one clipped, one not
+    clipped = xi.copy()
+    clipped[:, :2] *= np.minimum(1.0, 0.6 / speed)[:, None]
+    clipped[:, 2] = np.clip(xi[:, 2], -1.5, 1.5)
+    filt = make_controller("vpfm", {"code_output_filter": True})
+    filt.reset(world, np.random.default_rng(0))
+    world.velocities[:] = old
+    np.testing.assert_allclose(filt.command(world, 0.0).velocities,
+                               0.75 * clipped + 0.25 * old, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("d_hat,expected", [(0.0, 1.1), (0.15, 1.1), (2.0, 1.3), (9.0, 1.3),
+                                            (1.075, 1.2)])
+def test_safe_hdsm_critical_gamma_range(d_hat, expected):
+    """Gamma_crit from 1.1 within the buffer (0.15) of the goal to 1.3 beyond r_sen (2),
+    linear in between: at d_hat = (0.15 + 2) / 2 it is 1.2."""
+    assert fields.critical_gamma(d_hat, 0.15, 2.0, 1.1, 1.3) == pytest.approx(expected, abs=1e-12)
+
+
+def test_safe_hdsm_safety_push_by_value():
+    """xdot(Safe-HDSM) - xdot(DSM) = 1 / ((Gamma_crit - 1)(Gamma - 1)) n on the points that
+    approach the neighbour inside Gamma_crit, and 0 elsewhere."""
+    world = _world([[0, 0, 0], [0.5, 0.0, 0.0]], [(0.4, 0.4), (0.4, 0.4)],
+                   targets=[[1.0, 0.0, 0.0], [0.5, 0.0, 0.0]], buffer=0.15)
+    safe, dsm = make_controller("safe_hdsm"), make_controller("dsm")
+    prox = sense(world)
+    att = world.control_targets()
+    xs, _, _ = point_velocities(world, prox, att, safe.switches)
+    xd, _, _ = point_velocities(world, prox, att, dsm.switches)
+    g_crit = 1.1 + 0.2 * (1.0 - 0.15) / (2.0 - 0.15)  # robot 0 is 1 m from its goal
+    pushed = 0
+    for r in range(len(prox.point)):
+        p, i = prox.point[r], prox.robot[r]
+        n = prox.normal[r]
+        g = _gamma(prox.distance[r], 0.15, 0.01)
+        gc = g_crit if i == 0 else 1.1  # robot 1 sits on its goal
+        push = 1 / ((gc - 1) * (g - 1)) if (g < gc and xd[p] @ n < 0) else 0.0
+        pushed += push > 0
+        np.testing.assert_allclose(xs[p] - xd[p], push * n, rtol=1e-9, atol=1e-12)
+    assert pushed >= 2
+
+
+def test_makespan_through_the_simulator_equals_a_brute_force_count():
+    """Two robots out of each other's range translate straight to their targets: each step
+    the gap d shrinks by min(d, v_max) dt; the makespan is (last first-arrival step + 1) dt."""
+    dt, v_max, tol = 0.1, 0.5, 0.05
+    gaps = [1.3, 2.2]
+    world = _world([[0, 0, 0], [0, 10, 0]], [(0.4, 0.4), (0.4, 0.4)],
+                   targets=[[gaps[0], 0, 0], [0, 10 + gaps[1], 0]], v_max=v_max)
+    world.tol_pos = world.tol_ang = tol
+    ctrl = make_controller("vpfm")
+    ctrl.reset(world, np.random.default_rng(0))
+    rec = simulate(world, ctrl, dt, 400).record
+    arrival = []
+    for d in gaps:
+        k = 0
+        while True:
+            d -= min(d, v_max) * dt
+            if d <= tol:
+                break
+            k += 1
+        arrival.append(k)
+    assert arrival[0] != arrival[1]
+    assert rec["outcome"] == "converged"
+    assert rec["makespan_s"] == pytest.approx((max(arrival) + 1) * dt)
+    assert rec["t_conv_s"] == pytest.approx((max(arrival) + 1) * dt)
+
+
+def test_solver_summary_counts_each_status():
+    calls = [{"status": s, "build_s": b, "solve_s": t, "iterations": it, "slack": sl}
+             for s, b, t, it, sl in [("SOLVED", 0.5, 1.0, 3, 0.0),
+                                     ("MAX_ITER", 0.0, 5.0, 100, 0.2),
+                                     ("SOLVED", 0.0, 2.0, 4, None),
+                                     ("SOLVED_INACCURATE", 0.0, 3.0, None, 0.1),
+                                     ("PRIMAL_INFEASIBLE", 0.25, 4.0, 7, 0.0)]]
+    s = solver_summary(calls)
+    assert s["statuses"] == {"SOLVED": 2, "MAX_ITER": 1, "SOLVED_INACCURATE": 1,
+                             "PRIMAL_INFEASIBLE": 1}
+    assert (s["calls"], s["failures"]) == (5, 2)
+    assert s["build_s"] == pytest.approx(0.75)
+    assert (s["solve_median_s"], s["solve_max_s"]) == (3.0, 5.0)
+    assert s["solve_p95_s"] == pytest.approx(4.8)  # linear between 4 and 5 at 0.95 * 4
+    assert s["iterations_median"] == 5.5 and s["slack_max"] == 0.2
+    assert solver_summary([]) is None
