@@ -184,3 +184,40 @@ def test_solver_summary_counts_each_status():
     assert s["solve_p95_s"] == pytest.approx(4.8)  # linear between 4 and 5 at 0.95 * 4
     assert s["iterations_median"] == 5.5 and s["slack_max"] == 0.2
     assert solver_summary([]) is None
+
+
+@pytest.mark.parametrize("reciprocal", [False, True])
+@pytest.mark.parametrize("v_k", [0.0, 0.3])
+def test_vpfm_qp_safety_bound_by_value(reciprocal, v_k):
+    """Robot 0 pulled hard towards a square 1.0 m ahead, faces parallel: the active rows give
+    n . v >= n . v_k - alpha (d - d_safe) / dt with n = (-1, 0), i.e. vx = v_k + 0.5 (1.0 -
+    0.02) / 0.1 by default; reciprocal: half the budget and no neighbour velocity."""
+    world = _world([[0, 0, 0], [1.4, 0, 0]], [(0.4, 0.4), (0.4, 0.4)],
+                   targets=[[30.0, 0, 0], [1.4, 0, 0]], v_max=50.0)
+    world.dt = 0.1
+    ctrl = make_controller("vpfm_qp", {"speed_limit": False, "omega_limit": False,
+                                       "reciprocal": reciprocal})
+    ctrl.reset(world, np.random.default_rng(0))
+    world.velocities[1] = [v_k, 0.0, 0.0]
+    xi = ctrl.command(world, 0.0).velocities[0]
+    budget = 0.5 * (1.0 - 0.02) / 0.1
+    expected = budget / 2 if reciprocal else v_k + budget
+    np.testing.assert_allclose(xi, [expected, 0.0, 0.0], atol=1e-5)
+    free = make_controller("vpfm_qp", {"speed_limit": False, "omega_limit": False,
+                                       "safety": False})
+    free.reset(world, np.random.default_rng(0))
+    assert free.command(world, 0.0).velocities[0, 0] > expected + 1.0  # the bound is active
+
+
+def test_vpfm_qp_stops_short_of_a_wall_by_the_same_bound():
+    """A wall ahead (static, zero velocity) and a vertex facing it (the robot turned 45 deg):
+    the vertex's row gives vx - omega r_y = vx = alpha (d - d_safe) / dt."""
+    world = _world([[0, 0, np.pi / 4]], [(0.4, 0.4)], targets=[[30.0, 0, np.pi / 4]],
+                   v_max=50.0)
+    world.walls = [(rectangle(0.5, 4.0), np.array([1.45, 0.0, 0.0]))]  # inner face at x = 1.2
+    world.dt = 0.1
+    ctrl = make_controller("vpfm_qp", {"speed_limit": False})
+    ctrl.reset(world, np.random.default_rng(0))
+    xi = ctrl.command(world, 0.0).velocities[0]
+    d = 1.2 - 0.2 * np.sqrt(2)
+    assert xi[0] == pytest.approx(0.5 * (d - 0.02) / 0.1, abs=1e-5)
