@@ -15,7 +15,7 @@ TEST_COMMAND = 'pip install -e ".[dev]" && OPENBLAS_NUM_THREADS=1 python -m pyte
 
 
 def _blocks(text: str, lang: str) -> list[str]:
-    return re.findall(rf"```{lang}\n(.*?)```", text, flags=re.S)
+    return re.findall(rf"```{lang}\n(.*?)```", text, flags=re.DOTALL)
 
 
 def test_the_first_experiment_in_the_readme_is_the_example_file_and_runs(tmp_path, capsys):

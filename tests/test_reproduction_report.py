@@ -58,7 +58,8 @@ def test_report_writes_tables_figures_and_keeps_the_hand_written_readme(tmp_path
     assert cli.main(["report", "--db", str(db), "--out", str(out)]) == 0  # idempotent
     assert (out / "README.md").read_text() == text
     # the CSV's numbers are the store's
-    rows = list(csv.DictReader(open(out / "table1.csv", encoding="utf-8")))
+    with open(out / "table1.csv", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
     vpfm = next(r for r in rows if r["method"] == "vpfm" and r["param_accel_max"] == "")
     assert (int(vpfm["n"]), float(vpfm["scr"]), float(vpfm["dead"])) == (10, 0.7, 0.2)
 
@@ -102,8 +103,8 @@ def test_committed_tables_equal_the_stores_numbers(tmp_path):
     with ResultStore(db) as st:
         for tid in st.experiments():
             groups = report.group_records(st.records(tid))
-            committed = list(csv.DictReader(open(ROOT / "results" / f"{tid}.csv",
-                                                 encoding="utf-8")))
+            with open(ROOT / "results" / f"{tid}.csv", encoding="utf-8") as fh:
+                committed = list(csv.DictReader(fh))
             assert len(committed) == len(groups), f"{tid}: rerun coord report"
             for g, row in zip(groups, committed):
                 ours = report.csv_row(g)

@@ -44,12 +44,12 @@ def header(groups_by_table: dict[str, list[dict[str, Any]]], date: str | None = 
         for g in gs:
             versions += [v for v in g["versions"] if v not in versions]
     vtext = "; ".join(", ".join(f"{k} {v}" for k, v in sorted(d.items()) if v) for d in versions)
-    now = package_versions()
-    lines = [f"- generated {date or _dt.date.today().isoformat()} by `coord report` at git "
-             f"`{git_revision() or '-'}` ({', '.join(f'{k} {v}' for k, v in sorted(now.items()) if v)})",
+    now = ", ".join(f"{k} {v}" for k, v in sorted(package_versions().items()) if v)
+    rows_at = ", ".join(f"`{r[:10]}`" for r in revs) or "-"
+    today = date or _dt.date.today().isoformat()
+    lines = [f"- generated {today} by `coord report` at git `{git_revision() or '-'}` ({now})",
              f"- CPU: {report.cpu_name()}",
-             f"- the stored rows were run at git {', '.join(f'`{r[:10]}`' for r in revs) or '-'}"
-             f" with {vtext or '-'}"]
+             f"- the stored rows were run at git {rows_at} with {vtext or '-'}"]
     for tid, gs in groups_by_table.items():
         n = sum(len(g["records"]) for g in gs)
         lines.append(f"- {tid}: {n} episodes in {len(gs)} configurations; {_seeds_line(gs)};"
