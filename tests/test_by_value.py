@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from coord.controllers import make_controller
+from coord.controllers import Command, make_controller
 from coord.controllers.ds import fields
 from coord.controllers.ds.kernel import point_velocities
 from coord.sim.geometry import rectangle
@@ -166,6 +166,33 @@ def test_makespan_through_the_simulator_equals_a_brute_force_count():
     assert rec["outcome"] == "converged"
     assert rec["makespan_s"] == pytest.approx((max(arrival) + 1) * dt)
     assert rec["t_conv_s"] == pytest.approx((max(arrival) + 1) * dt)
+
+
+class _Script:
+    """A test controller replaying velocities per step."""
+
+    def __init__(self, plan: list[list[float]], dt: float):
+        self.plan, self.dt = plan, dt
+
+    def reset(self, world, rng) -> None:
+        pass
+
+    def command(self, world, t: float) -> Command:
+        vx = self.plan[round(t / self.dt)]
+        return Command(np.array([[v, 0.0, 0.0] for v in vx]))
+
+
+def test_makespan_takes_each_robots_first_arrival():
+    """Robot 0 arrives at step 2, leaves at step 3 and is back at step 5; robot 1 arrives at
+    step 3: makespan (3 + 1) dt, t_conv 6 dt."""
+    dt = 0.1
+    world = _world([[0.7, 0, 0], [0.6, 10, 0]], [(0.4, 0.4), (0.4, 0.4)],
+                   targets=[[1.0, 0, 0], [1.0, 10, 0]], v_max=2.0)
+    plan = [[1, 1], [1, 1], [1, 1], [1, 1], [0, 0], [-1, 0]]
+    rec = simulate(world, _Script(plan, dt), dt, 6).record
+    assert rec["outcome"] == "converged"
+    assert rec["t_conv_s"] == pytest.approx(6 * dt)
+    assert rec["makespan_s"] == pytest.approx(4 * dt)
 
 
 def test_solver_summary_counts_each_status():
