@@ -49,3 +49,12 @@ def test_editing_an_inlined_equation_recompiles_the_cached_kernel(tmp_path):
     fields.write_text(text.replace(old, "return 2.0 * (hx - x), 2.0 * (hy - y)"))
     after = _probe(tmp_path)
     assert after != before
+
+
+def test_the_key_covers_the_kernel_and_the_equations_it_inlines():
+    from coord.controllers.ds import kernel
+    from coord.controllers.ds.cache_key import inlined_sources, sources_stamp
+
+    files = inlined_sources(kernel.__name__)
+    assert [Path(f).name for f in files] == ["fields.py", "kernel.py"]
+    assert len(sources_stamp(files)) == 64 and sources_stamp(files) != sources_stamp(files[:1])

@@ -8,15 +8,12 @@ between the methods is a switch here (`Switches`), not a copy of the math.
 
 from __future__ import annotations
 
-import hashlib
-import inspect
-import sys
 from typing import NamedTuple
 
 import numba
 import numpy as np
-from numba.core.dispatcher import Dispatcher
 
+from coord.controllers.ds.cache_key import inlined_sources, sources_stamp
 from coord.controllers.ds.fields import (
     attraction,
     code_safety_gain,
@@ -287,28 +284,6 @@ def _product_modulation(f, points, point, nbr, gam, normal, poses, vel, c_n, c_e
         out[p, 0], out[p, 1] = vx + ux, vy + uy  # (2)
 
 
-def inlined_sources(module_name: str = __name__) -> list[str]:
-    """Source files of every module whose numba functions `module_name` calls, transitively
-    (itself included), sorted."""
-    seen, todo = set(), [module_name]
-    while todo:
-        mod = sys.modules[todo.pop()]
-        if mod.__name__ in seen:
-            continue
-        seen.add(mod.__name__)
-        todo += [v.py_func.__module__ for v in vars(mod).values() if isinstance(v, Dispatcher)]
-    return sorted(inspect.getfile(sys.modules[m]) for m in seen)
-
-
-def sources_stamp(paths: list[str]) -> str:
-    """sha256 over the contents of `paths`."""
-    h = hashlib.sha256()
-    for path in paths:
-        with open(path, "rb") as fh:
-            h.update(fh.read())
-    return h.hexdigest()
-
-
 def _stamped_entry(stamp: str):
     """The kernel's cached entry point. numba keys a cache entry on the function's own file
     and on the contents of its closure, not on the files of the functions it inlines; the
@@ -328,4 +303,4 @@ def _stamped_entry(stamp: str):
     return kernel
 
 
-_KERNEL = _stamped_entry(sources_stamp(inlined_sources()))
+_KERNEL = _stamped_entry(sources_stamp(inlined_sources(__name__)))
