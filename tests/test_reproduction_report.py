@@ -89,6 +89,8 @@ def test_config_tags_and_paired_seeds():
     seeds, chosen = figures.paired_seeds([{"records": conv}, {"records": other},
                                           {"records": few}])
     assert seeds == set(range(1, 30, 2)) and len(chosen) == 2  # 1 run: left out
+    seeds, chosen = figures.paired_seeds([{"records": conv}, {"records": conv[:20]}])
+    assert seeds == set(range(30)) and len(chosen) == 1  # fewer runs than the most: left out
     shares = figures.outcome_shares(other)
     assert shares["converged"][0] == 0.5 and shares["collision"][:2] == (0.0, 0.0)
     assert figures.paper_shares({"coll": 1, "dead": 4}) == pytest.approx(

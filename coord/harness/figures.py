@@ -22,8 +22,8 @@ from coord.harness.metrics import wilson_interval
 from coord.harness.report import KEY_PARAMS, method_display
 
 OUTCOME_COLORS = {"converged": "#4c9a2a", "deadlock": "#f0a030", "collision": "#c8372d"}
-PAIRED_MIN_RUNS = 20   # configurations with fewer runs stay out of the paired comparison
-PAIRED_MIN_SCR = 0.5   # ... and so do those converging in fewer than half of their runs
+PAIRED_MIN_SCR = 0.5  # configurations converging in fewer than half of their runs stay out of
+# the paired comparison, and so do those with fewer runs than the panel's largest count
 
 
 def key_param(key: str | None) -> str | None:
@@ -44,15 +44,22 @@ def config_tag(params: dict[str, Any], key: str | None) -> str:
     elif opts & {"radial_basis", "combine", "repulsion_from", "no_tail_effect"}:
         parts.append("code field")
     elif opts:
-        parts.append(", ".join(f"{k}={v}" if v is not True else k for k, v in sorted(
-            (k.split(".", 1)[1], v) for k, v in extras.items() if "." in k)))
+        parts += [_setting(k.split(".", 1)[1], v) for k, v in sorted(extras.items()) if "." in k]
     if "accel_max" in scen:
         parts.append(f"accel {scen.pop('accel_max'):g}")
         scen.pop("alpha_max", None)
     if "start_assignment" in scen:
         parts.append(f"{scen.pop('start_assignment')} swaps")
-    parts += [f"{k}={v}" for k, v in sorted(scen.items())]
+    parts += [_setting(k, v) for k, v in sorted(scen.items())]
     return ", ".join(parts) if parts else "paper eqs"
+
+
+def _setting(key: str, value: Any) -> str:
+    if value is True:
+        return key
+    if value is False:
+        return f"-{key}"
+    return f"{key}={value:g}" if isinstance(value, float) else f"{key}={value}"
 
 
 def label(group: dict[str, Any], key: str | None) -> str:
@@ -116,8 +123,9 @@ def converged_values(records: list[dict[str, Any]], field: str,
 
 def paired_seeds(groups: list[dict[str, Any]]) -> tuple[set[int], list[dict[str, Any]]]:
     """Seeds every compared configuration converged on, and the compared configurations
-    (at least PAIRED_MIN_RUNS runs, SCR at least PAIRED_MIN_SCR)."""
-    chosen = [g for g in groups if len(g["records"]) >= PAIRED_MIN_RUNS
+    (as many runs as the most-run configuration, SCR at least PAIRED_MIN_SCR)."""
+    most = max((len(g["records"]) for g in groups), default=0)
+    chosen = [g for g in groups if len(g["records"]) == most
               and sum(r["outcome"] == "converged" for r in g["records"])
               >= PAIRED_MIN_SCR * len(g["records"])]
     sets = [{r.get("seed") for r in g["records"] if r["outcome"] == "converged"} for g in chosen]
@@ -159,6 +167,7 @@ def outcomes_figure(groups: list[dict[str, Any]], table: dict[str, Any], path: P
     fig, axes = plt.subplots(1, len(panels), squeeze=False,
                              figsize=(2.0 + 0.55 * max(len(g) for _, g in panels) * len(panels), 5.2))
     for ax, (value, gs) in zip(axes[0], panels):
+        shown: set[str] = set()
         for i, g in enumerate(gs):
             base = 0.0
             for name, (rate, lo, hi) in outcome_shares(g["records"]).items():
@@ -171,10 +180,12 @@ def outcomes_figure(groups: list[dict[str, Any]], table: dict[str, Any], path: P
             ps = paper_shares(paper_row(rows, g["method"], key, value))
             if ps is not None:
                 top = 0.0
-                for name, marker in (("converged", "D"), ("deadlock", "v")):
+                for name, marker, text in (("converged", "D", "paper: converged"),
+                                           ("deadlock", "v", "paper: converged + deadlock")):
                     top += ps[name]
                     ax.plot(i + 0.38, min(top, 1.0), marker, color=OUTCOME_COLORS[name],
-                            mec="k", ms=6, label=f"paper: {name} (top)" if i == 0 else None)
+                            mec="k", ms=6, label=None if text in shown else text)
+                    shown.add(text)
         ax.set_xticks(range(len(gs)), [f"{label(g, key)}\nn={len(g['records'])}" for g in gs],
                       rotation=60, ha="right", fontsize=7)
         ax.set_ylim(0, 1.05)
@@ -234,7 +245,7 @@ def spread_figure(groups: list[dict[str, Any]], table: dict[str, Any], path: Pat
         row_axes[0].set_title(f"{title}\nconverged runs", fontsize=8)
         row_axes[1].set_title(f"{title}\nconverged runs", fontsize=8)
         row_axes[2].set_title(f"{title}\nthe {len(seeds)} seeds all of these converged on"
-                              f"\n(>= {PAIRED_MIN_RUNS} runs, SCR >= {PAIRED_MIN_SCR:.0%})",
+                              f"\n(the most-run configurations with SCR >= {PAIRED_MIN_SCR:.0%})",
                               fontsize=8)
         if any(p is not None for p in pd):
             row_axes[1].legend(fontsize=7)
