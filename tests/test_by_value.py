@@ -248,3 +248,29 @@ def test_vpfm_qp_stops_short_of_a_wall_by_the_same_bound():
     xi = ctrl.command(world, 0.0).velocities[0]
     d = 1.2 - 0.2 * np.sqrt(2)
     assert xi[0] == pytest.approx(0.5 * (d - 0.02) / 0.1, abs=1e-5)
+
+
+def test_code_safety_push_from_the_nearest_neighbour_only_by_value():
+    """safety = "code": from the nearest neighbour, approaching or not, a push
+    0.3 / ((range - 1)(Gamma - 1)) along its normal while Gamma <= range, with range =
+    1 + (d_goal - 0.05) r_sen / (r_sen + 1) for d_goal < r_sen + 1 (here d_goal = 1 m)."""
+    world = _world([[0, 0, 0], [0.5, 0.0, 0.0], [0.0, 0.62, 0.0]],
+                   [(0.4, 0.4), (0.4, 0.4), (0.4, 0.4)],
+                   targets=[[-1.0, 0.0, 0.0], [0.5, 0.0, 0.0], [0.0, 0.62, 0.0]])
+    opts = {"combine": "angle", "neighbor_velocity": "code"}
+    code = make_controller("safe_hdsm", {**opts, "safety": "code"})
+    base = make_controller("dsm", opts)
+    prox = sense(world)
+    att = world.control_targets()
+    xs, _, _ = point_velocities(world, prox, att, code.switches)
+    xd, _, _ = point_velocities(world, prox, att, base.switches)
+    rng = 1 + (1.0 - 0.05) * 2.0 / 3.0
+    pushed = 0
+    for p in np.flatnonzero(world.control_owner == 0):
+        rows = np.flatnonzero(prox.point == p)
+        r = rows[np.argmin(prox.distance[rows])]
+        g = _gamma(prox.distance[r], 0.15, 0.01)
+        push = 0.3 / ((rng - 1) * (g - 1)) if g <= rng else 0.0
+        pushed += push > 0
+        np.testing.assert_allclose(xs[p] - xd[p], push * prox.normal[r], rtol=1e-9, atol=1e-12)
+    assert pushed >= 4  # robot 0 moves away from robot 1, the push acts anyway
