@@ -47,7 +47,7 @@ def test_a_stored_episode_runs_again_to_the_same_record(store, experiment, metho
     sc = scenarios.load(ROOT / "scenarios" / scenario, scen)
     record = run_episode(sc, method, row["seed"], ctrl).record
     stored = row["record"]
-    assert set(record) == set(stored)
+    assert set(stored) <= set(record)  # fields added later are fine
     for key, value in stored.items():
         if key in TIMING:
             continue
