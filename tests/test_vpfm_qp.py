@@ -14,7 +14,7 @@ from coord.sim.loop import simulate
 from coord.sim.proximity import point_pairs, sense
 from coord.sim.world import World
 
-OFF = {"speed_limit": False, "omega_limit": False, "safety": False}
+OFF = {"constraints": []}
 
 
 def _states(path: str, radius: float, seed: int, steps: int, every: int) -> list[World]:
@@ -86,7 +86,8 @@ def test_safety_rows_prevent_the_collisions_of_modulation_alone():
         return simulate(world, ctrl, sc.dt, sc.steps).record
 
     assert run("vpfm", {"repulsion": False})["outcome"] == "collision"
-    rec = run("vpfm_qp", {"repulsion": False, "reciprocal": True})
+    rec = run("vpfm_qp", {"repulsion": False, "constraints": [
+        {"name": "robots", "reciprocal": True}, "omega", "speed"]})
     assert rec["outcome"] != "collision"
     assert rec["min_clearance_m"] > 0.01
     assert rec["solver"]["failures"] == 0
@@ -95,7 +96,7 @@ def test_safety_rows_prevent_the_collisions_of_modulation_alone():
 @pytest.mark.parametrize("solver,cone", [("clarabel", "soc"), ("osqp", "kgon")])
 def test_speed_limit_holds_inside_the_qp(solver, cone):
     world = _states("scenarios/antipodal.toml", 0.5, 1, 1, 1)[0]
-    ctrl = make_controller("vpfm_qp", {"solver": solver, "cone": cone, "safety": False})
+    ctrl = make_controller("vpfm_qp", {"solver": solver, "cone": cone, "constraints": ["omega", "speed"]})
     ctrl.reset(world, np.random.default_rng(0))
     qps = ctrl.problems(world, cone=ctrl.uses_cone)
     import solvers
@@ -128,7 +129,7 @@ def test_config_errors_name_the_key():
     with pytest.raises(CoordError, match="cone"):
         make_controller("vpfm_qp", {"solver": "osqp", "cone": "soc"})
     with pytest.raises(CoordError, match="alpha"):
-        make_controller("vpfm_qp", {"alpha": 0.0})
+        make_controller("vpfm_qp", {"constraints": [{"name": "robots", "alpha": 0.0}]})
 
 
 PLAIN = {"scale_slack": False, "whiten": False, "prune_rows": False}
@@ -152,8 +153,8 @@ def test_variable_maps_and_pruned_rows_leave_the_commands_unchanged(solver, prof
         assert a.info.fallbacks == 0 and b.info.fallbacks == 0
         np.testing.assert_allclose(b.velocities, a.velocities, atol=1e-4, rtol=0)
         prox = sense(world)
-        n_all = sum(len(r) for r in ref.safety_rows(world, prox))
-        n_kept = sum(len(r) for r in qp.safety_rows(world, prox))
+        n_all = sum(len(r) for r in ref.barrier_rows(world, prox))
+        n_kept = sum(len(r) for r in qp.barrier_rows(world, prox))
         pruned, kept = pruned + n_all - n_kept, kept + n_kept
     assert kept > 0 and (pruned > 0 or opts.get("prune_rows") is False)
 
@@ -170,8 +171,8 @@ def test_pruned_rows_are_exactly_those_every_command_within_the_limits_meets():
         pruned = make_controller("vpfm_qp")
         pruned.reset(world, np.random.default_rng(0))
         prox = sense(world)
-        for i, (rows, kept) in enumerate(zip(full.safety_rows(world, prox),
-                                             pruned.safety_rows(world, prox))):
+        for i, (rows, kept) in enumerate(zip(full.barrier_rows(world, prox),
+                                             pruned.barrier_rows(world, prox))):
             v, w = world.v_max[i], world.omega_max[i]
             xi = np.vstack([np.column_stack([v * np.cos(ang), v * np.sin(ang),
                                              np.full_like(ang, sign * w), np.zeros_like(ang)])

@@ -61,6 +61,7 @@ def simulate(world: World, controller: Controller, dt: float, steps: int, *,
     calls: list[dict[str, Any]] = list(getattr(controller, "warmup_calls", []))
     world.dt = dt
     outcome, done = "deadlock", 0
+    excess: list[np.ndarray] = []  # per step, how much the world's limits changed each command
     for step in range(steps):
         t0 = time.perf_counter()
         cmd = controller.command(world, step * dt)
@@ -68,6 +69,7 @@ def simulate(world: World, controller: Controller, dt: float, steps: int, *,
         fallbacks += cmd.info.fallbacks
         calls.extend(cmd.info.solver_calls)
         path += world.step(cmd.velocities, dt)
+        excess.append(world.last_limit_excess)
         done = step + 1
         if traj is not None:
             traj.append(world.poses.copy())
@@ -86,7 +88,7 @@ def simulate(world: World, controller: Controller, dt: float, steps: int, *,
         outcome=outcome, steps=done, dt=dt, converged_final=world.converged(),
         path_length=path, straight_distance=np.hypot(*(start[:, :2] - world.targets[:, :2]).T),
         first_arrival_step=arrival, controller_seconds=np.asarray(ctrl_s),
-        min_clearance=min_clear)
+        min_clearance=min_clear, limit_excess=np.asarray(excess))
     if calls:
         record["solver"] = records.solver_summary(calls)
     if calls or fallbacks:

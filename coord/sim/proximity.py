@@ -78,3 +78,14 @@ def point_pairs(prox: Proximity) -> tuple[np.ndarray, np.ndarray, np.ndarray, np
     return (np.r_[prox.robot, prox.neighbor], np.r_[prox.neighbor, prox.robot],
             np.r_[prox.distance, prox.distance], np.vstack([own, prox.closest]),
             np.vstack([prox.closest, own]))
+
+
+def obstacle_point_velocity(world: World, j: int, points: np.ndarray) -> np.ndarray:
+    """World-frame velocity (R, 2) of obstacle j (wall j for j < len(walls), the user for
+    j == len(walls)) at the given boundary points: zero for walls, the user's velocity."""
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    if j == len(world.walls) and world.user is not None:
+        return np.broadcast_to(np.asarray(world.user.velocity, float), points.shape).copy()
+    if not 0 <= j < world.n_obstacles:
+        raise IndexError(f"no obstacle {j} (the world has {world.n_obstacles})")
+    return np.zeros_like(points)

@@ -20,8 +20,9 @@ from coord.errors import CoordError
 OUTCOMES: tuple[str, ...] = ("converged", "collision", "deadlock")
 RECORD_KEYS: tuple[str, ...] = (
     "outcome", "robot_convergence", "t_conv_s", "dist_ratio", "tpi_s", "tpi_std_s",
-    "steps", "min_clearance_m", "makespan_s",
+    "steps", "min_clearance_m", "makespan_s", "limit_interventions", "max_limit_excess",
 )
+LIMIT_TOL = 1e-6  # a relative change of a command by the world's limits above this counts
 _STRAIGHT_EPS = 1e-9
 
 
@@ -48,12 +49,17 @@ def episode_metrics(
     first_arrival_step: np.ndarray,
     controller_seconds: np.ndarray,
     min_clearance: float,
+    limit_excess: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """Return the JSON-serializable record of one episode (keys: ``RECORD_KEYS``).
 
     ``t_conv_s`` and ``dist_ratio`` are None unless the outcome is "converged";
     ``makespan_s`` is None if some robot never arrived; ``tpi_s`` is None for zero steps;
     ``min_clearance_m`` is None if not finite (e.g. a single robot).
+    ``limit_excess`` (steps, N): per robot-step how much the world's speed and acceleration
+    limits changed the command, relative to it (`World.step`); ``limit_interventions`` is the
+    fraction of robot-steps above ``LIMIT_TOL``, ``max_limit_excess`` the largest (0.0 when
+    not given or empty).
     """
     if outcome not in OUTCOMES:
         raise CoordError(f"unknown outcome {outcome!r}; expected one of {', '.join(OUTCOMES)}",
@@ -74,6 +80,7 @@ def episode_metrics(
     makespan = None
     if n and bool(np.all(arrival >= 0)):
         makespan = float((int(arrival.max()) + 1) * dt)
+    excess = np.zeros(0) if limit_excess is None else np.asarray(limit_excess, float).reshape(-1)
     return {
         "outcome": outcome,
         "robot_convergence": float(conv.mean()) if n else 0.0,
@@ -84,6 +91,8 @@ def episode_metrics(
         "steps": int(steps),
         "min_clearance_m": _float_or_none(min_clearance),
         "makespan_s": makespan,
+        "limit_interventions": float((excess > LIMIT_TOL).mean()) if excess.size else 0.0,
+        "max_limit_excess": float(excess.max()) if excess.size else 0.0,
     }
 
 

@@ -34,6 +34,22 @@ def limit_acceleration(xi: np.ndarray, previous: np.ndarray, dv_max: float,
 
 
 @dataclass
+class UserDisc:
+    """A circular, non-reactive user (paper Sec. IV-B4), moved by the simulator."""
+
+    radius: float
+    position: np.ndarray  # (2,) world frame [m]
+    velocity: np.ndarray  # (2,) world frame [m/s]
+
+
+def limit_excess(command: np.ndarray, executed: np.ndarray) -> np.ndarray:
+    """Per robot, how much the world's limits changed a command, relative to its size:
+    |executed - command| / max(|command|, 1e-9) over the (vx, vy, omega) row."""
+    change = np.linalg.norm(np.asarray(executed) - np.asarray(command), axis=1)
+    return change / np.maximum(np.linalg.norm(command, axis=1), 1e-9)
+
+
+@dataclass
 class World:
     """State of the swarm. Velocities are world-frame (vx, vy, omega) of each reference point.
 
@@ -56,6 +72,9 @@ class World:
     dt: float | None = None      # control period [s], set by the simulation
     accel_max: float = np.inf    # linear acceleration limit [m/s^2] (inf: none)
     alpha_max: float = np.inf    # angular acceleration limit [rad/s^2] (inf: none)
+    user: UserDisc | None = None  # a moving disc, where the scenario has one
+    workspace: tuple[float, float, float, float] | None = None  # the room's inner rectangle
+    # (x_min, x_max, y_min, y_max), where the scenario has one (its walls lie outside it)
 
     def __post_init__(self) -> None:
         n = len(self.polygons)
@@ -73,6 +92,11 @@ class World:
     @property
     def n(self) -> int:
         return len(self.polygons)
+
+    @property
+    def n_obstacles(self) -> int:
+        """Walls, then the user: obstacle j is wall j for j < len(walls), the user after them."""
+        return len(self.walls) + (self.user is not None)
 
     def control_world(self, poses: np.ndarray | None = None) -> np.ndarray:
         """Control points (P, 2) in the world frame."""
@@ -99,9 +123,13 @@ class World:
 
     def step(self, command: np.ndarray, dt: float) -> np.ndarray:
         """Apply the command to all robots at once (Euler) after the speed limits and then the
-        acceleration limits (relative to the current velocities); returns the distance moved."""
+        acceleration limits (relative to the current velocities); returns the distance moved.
+        `last_limit_excess` (N,) keeps how much the limits changed each robot's command
+        (`limit_excess`)."""
+        command = np.asarray(command, dtype=float)
         self.velocities = limit_acceleration(self.saturate(command), self.velocities,
                                              self.accel_max * dt, self.alpha_max * dt)
+        self.last_limit_excess = limit_excess(command, self.velocities)
         delta = dt * self.velocities
         self.poses = self.poses + delta
         self.poses[:, 2] = wrap_angle(self.poses[:, 2])

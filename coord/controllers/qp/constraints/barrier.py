@@ -1,0 +1,65 @@
+"""The discrete-time control barrier row shared by the robots, walls, user and workspace blocks.
+
+For a point p_i of robot i (reference x_i) at distance d from an object, with unit normal n
+from the object's nearest point p_k toward p_i and that point's velocity v_k:
+
+    n . (v + omega x (p_i - x_i)) + s >= n . v_k - alpha (d - d_safe) / dt,
+
+i.e. h = d - d_safe obeys h_{t+1} >= (1 - alpha) h_t to first order within one step dt.
+(`reciprocal`: -alpha (d - d_safe) / (2 dt), v_k ignored: both robots run the same row.)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from coord.controllers.qp.constraints import Barrier
+
+
+@dataclass(frozen=True)
+class BarrierConfig:
+    alpha: float = 0.5  # CBF decay per step, h_{t+1} >= (1 - alpha) h_t
+    d_safe: float = 0.02  # CBF margin [m]
+    max_rows: int = 12  # rows per robot: its nearest point pairs
+
+    def check(self):
+        if not 0 < self.alpha <= 1:
+            yield "alpha", f"must lie in (0, 1], got {self.alpha}"
+        if self.d_safe < 0:
+            yield "d_safe", f"must be non-negative, got {self.d_safe}"
+        if self.max_rows < 1:
+            yield "max_rows", f"must be at least 1, got {self.max_rows}"
+
+
+def barrier_rows(cfg: BarrierConfig, ctx, i: np.ndarray, d: np.ndarray, n: np.ndarray,
+                 p_i: np.ndarray, v_k: np.ndarray, slack: str,
+                 reciprocal: bool = False) -> Barrier:
+    """The rows above for every (i, d, n, p_i, v_k), the `max_rows` nearest of each robot."""
+    world, lay = ctx.world, ctx.layout
+    if world.dt is None:
+        raise ValueError("vpfm_qp's barrier rows need world.dt (set by the simulation)")
+    r = p_i - world.poses[i, :2]
+    decay = cfg.alpha * (d - cfg.d_safe) / world.dt
+    lower = -0.5 * decay if reciprocal else np.einsum("ij,ij->i", n, v_k) - decay
+    a = np.zeros((len(d), ctx.n_vars))
+    a[:, lay["vx"]], a[:, lay["vy"]] = n[:, 0], n[:, 1]
+    a[:, lay["omega"]] = n[:, 1] * r[:, 0] - n[:, 0] * r[:, 1]
+    a[:, lay[slack]] = 1.0
+    order = np.argsort(i + d / (d.max(initial=0.0) + 1.0), kind="stable")  # by robot, nearest
+    # first (d scaled into [0, 1): one argsort instead of a lexsort)
+    owner = i[order]
+    bounds = np.searchsorted(owner, np.arange(world.n + 1))
+    keep = np.arange(len(owner)) - bounds[owner] < cfg.max_rows  # the nearest
+    order = order[keep]
+    return Barrier(a[order], lower[order], owner[keep])
+
+
+def obstacle_rows(prox, n_robots: int, select) -> tuple[np.ndarray, ...]:
+    """The proximity rows of obstacles (neighbor >= n_robots) for which `select(j)` (j the
+    obstacle index, an array) is true: (robot, distance, normal, control point)."""
+    j = prox.neighbor - n_robots
+    sel = (j >= 0) & select(j)
+    return (prox.robot[sel], prox.distance[sel], prox.normal[sel],
+            prox.points[prox.point[sel]], j[sel])
