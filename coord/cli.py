@@ -68,18 +68,27 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--json", action="store_true", help="one JSON object per back-end and line")
     f.add_argument("--backend", action="append", help="back-ends to run (default: all)")
     f.add_argument("--steps", type=int, default=40, help="episode steps recorded (19 QPs each)")
+    m = sub.add_parser("methods", help="every method with its config keys and presets")
+    m.add_argument("--json", action="store_true", help="one JSON object per method and line")
     return p
 
 
+def _cmd_methods(a: argparse.Namespace) -> int:
+    from coord.harness import methods
+
+    _print_rows(methods.describe_methods(), a.json, methods.format_methods)
+    return 0
+
+
 def _split_overrides(sets: list[str], method: str, scenario_path: str):
-    from coord import config
+    from coord import config, presets
     from coord.controllers import base
     from coord.sim import scenarios
 
     values = config.parse_assignments(sets)
     family = scenarios.from_dict(config.read_toml(scenario_path), file=scenario_path)
     scen_keys = set(config.field_names(type(family)))
-    ctrl_keys = set(config.field_names(base.config_class(method)))
+    ctrl_keys = set(config.field_names(base.config_class(method))) | {presets.PRESET_KEY}
     scen, ctrl = {}, {}
     for key, value in values.items():
         if key in scen_keys:
@@ -89,7 +98,8 @@ def _split_overrides(sets: list[str], method: str, scenario_path: str):
         else:
             raise CoordError(f"unknown key {key!r}: not a scenario key ({', '.join(sorted(scen_keys))})"
                              f" nor a {method} key ({', '.join(sorted(ctrl_keys))})", field="--set")
-    return scen, ctrl
+    ctrl, preset_scen = presets.expand(method, ctrl, file="--set")  # explicit keys win
+    return {**preset_scen, **scen}, ctrl
 
 
 def _cmd_run(a: argparse.Namespace) -> int:
@@ -100,7 +110,9 @@ def _cmd_run(a: argparse.Namespace) -> int:
     base.config_class(a.method)  # unknown method: clear error before anything runs
     scen_over, ctrl_over = _split_overrides(a.set, a.method, a.scenario)
     sc = scenarios.load(a.scenario, scen_over)
-    make_controller(a.method, ctrl_over, source="--set")  # validate before running
+    ctrl = make_controller(a.method, ctrl_over, source="--set")  # validate before running
+    for key, problem in getattr(ctrl.cfg, "check_scenario", lambda sc: ())(sc):
+        raise CoordError(problem, file=a.scenario, field=f"--set {key}")
     ep = run_episode(sc, a.method, a.seed, ctrl_over, keep_trajectory=bool(a.plot))
     rec = ep.record
     if a.plot:
@@ -210,7 +222,8 @@ def _cmd_profile(a: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     commands: dict[str, Any] = {"run": _cmd_run, "sweep": _cmd_sweep, "table": _cmd_table,
-                                "bench": _cmd_bench, "profile": _cmd_profile}
+                                "bench": _cmd_bench, "profile": _cmd_profile,
+                                "methods": _cmd_methods}
     try:
         args = _parser().parse_args(argv)
         return commands[args.command](args)

@@ -135,6 +135,11 @@ def _describe(hint: Any) -> str:
         hint, "nothing" if hint is type(None) else str(hint))
 
 
+def describe(hint: Any) -> str:
+    """A type hint in words, as the error messages say it ("a finite number", ...)."""
+    return _describe(hint)
+
+
 def field_names(cls: type) -> list[str]:
     return [f.name for f in dataclasses.fields(cls)]
 

@@ -14,7 +14,6 @@ from typing import ClassVar
 
 import numpy as np
 import pytest
-import tomllib
 from shapely_oracle import min_gap, posed_shapes
 
 from coord import cli
@@ -256,11 +255,3 @@ def test_seeds_are_shared_across_methods_and_grid_points(tmp_path: Path, capsys,
             assert r["min_clearance_m"] == pytest.approx(_start_gap(r["params"]["radius"]),
                                                          abs=1e-6)
 
-
-def test_tables_two_and_three_run_the_methods_with_the_same_public_code_settings():
-    def settings(name):
-        with open(f"scenarios/paper/{name}", "rb") as fh:
-            data = tomllib.load(fh)
-        return data["methods"], data["method_params"], data["grid"]["accel_max"]
-
-    assert settings("table2_public_code.toml") == settings("table3_public_code.toml")

@@ -8,7 +8,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from coord import config
+from coord import config, presets
 from coord.errors import CoordError
 from coord.sim.world import World
 
@@ -61,6 +61,10 @@ def config_class(name: str) -> type:
     return _lookup(name)[1]
 
 
+def controller_class(name: str) -> type:
+    return _lookup(name)[0]
+
+
 def _lookup(name: str) -> tuple[Callable[..., Controller], type]:
     if name not in _REGISTRY:
         raise CoordError(f"unknown method {name!r} (known: {', '.join(known())})", field="method")
@@ -69,7 +73,10 @@ def _lookup(name: str) -> tuple[Callable[..., Controller], type]:
 
 def make_controller(name: str, overrides: dict[str, Any] | None = None,
                     *, source: str | None = None) -> Controller:
-    """A controller by name, its config dataclass built from defaults plus `overrides`."""
+    """A controller by name, its config dataclass built from defaults plus `overrides` (a
+    `preset` among them expanded into its controller keys, the explicit ones winning; its
+    scenario keys are the caller's: `coord.presets.expand`)."""
     cls, cfg_cls = _lookup(name)
-    cfg = config.build(cfg_cls, overrides or {}, file=source, base=cfg_cls())
+    keys, _ = presets.expand(name, overrides, file=source)
+    cfg = config.build(cfg_cls, presets.strip(keys), file=source, base=cfg_cls())
     return cls(cfg)

@@ -198,12 +198,26 @@ def _entries(groups: list[dict[str, Any]], rows: list[dict[str, Any]], key: str 
     return [e for _, e in sorted(enumerate(out + extra), key=rank)]
 
 
+def _preset_keys(params: dict[str, Any], method: str) -> set[str]:
+    """The stored keys whose values are those of the group's preset (named instead)."""
+    from coord import presets
+
+    name = params.get(f"{method}.{presets.PRESET_KEY}")
+    if name not in presets.for_method(method):
+        return set()
+    ctrl, scen = presets.expand(method, {presets.PRESET_KEY: name})
+    same = {f"{method}.{k}" for k, v in ctrl.items() if k != presets.PRESET_KEY
+            and _same(params.get(f"{method}.{k}"), v)}
+    return same | {k for k, v in scen.items() if _same(params.get(k), v)}
+
+
 def _label(group: dict[str, Any] | None, method: str, key: str | None, dup: bool) -> str:
     name = method_display(method)
     if not dup or group is None:
         return name
     skip = {key, KEY_PARAMS.get(key or "", "")}
     prefix = f"{method}."  # controller keys: the method is already named
+    skip |= _preset_keys(group["params"], method)  # a preset is named, not its keys
 
     def item(k: str, v: Any) -> str:
         short = k.removeprefix(prefix)

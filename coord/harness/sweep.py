@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from coord import config
+from coord import config, presets
 from coord.controllers import base as controllers
 from coord.errors import CoordError
 from coord.harness.store import ResultStore, canonical_params
@@ -78,14 +78,22 @@ def load_experiment(path: str | Path) -> tuple[Experiment, Path]:
     exp = config.build(Experiment, data, file=str(path))
     scenario_path = (Path(path).parent / exp.scenario).resolve()
     for method in exp.methods:
+        params, scen = presets.expand(method, exp.method_params.get(method), file=str(path),
+                                      field=f"method_params.{method}.preset")
         try:
-            controllers.make_controller(method, exp.method_params.get(method), source=str(path))
+            controllers.make_controller(method, params, source=str(path))
         except CoordError as err:
             raise CoordError(err.problem, file=str(path),
                              field=f"methods: {err.field}" if err.field else "methods") from None
-    for point in grid_points(exp):
-        # every grid point must be a valid scenario
-        scenarios.load(scenario_path, point, overrides_from=f"{path} [grid]")
+        for point in grid_points(exp):
+            # every grid point must be a valid scenario (with the preset's scenario keys)
+            sc = scenarios.load(scenario_path, {**scen, **point},
+                                overrides_from=f"{path} [grid]")
+            check = getattr(controllers.config_class(method), "check_scenario", None)
+            for problem in check(controllers.make_controller(method, params).cfg, sc) \
+                    if check else ():
+                raise CoordError(problem[1], file=str(path),
+                                 field=f"method_params.{method}.{problem[0]}")
     return exp, scenario_path
 
 
@@ -100,10 +108,15 @@ def run_seed(base_seed: int, run: int) -> int:
 
 
 def jobs(exp: Experiment, scenario_path: Path, runs: int | None = None) -> list[Job]:
+    """Every episode of the experiment, presets expanded (stored parameters are explicit; a
+    grid key wins over a preset's scenario key)."""
     n = exp.runs if runs is None else runs
-    return [Job(str(scenario_path), point, method, exp.method_params.get(method, {}), r,
-                run_seed(exp.seed, r))
-            for method in exp.methods for point in grid_points(exp) for r in range(n)]
+    out = []
+    for method in exp.methods:
+        params, scen = presets.expand(method, exp.method_params.get(method, {}))
+        out += [Job(str(scenario_path), {**scen, **point}, method, params, r,
+                    run_seed(exp.seed, r)) for point in grid_points(exp) for r in range(n)]
+    return out
 
 
 def execute(job: Job) -> dict[str, Any]:

@@ -37,6 +37,10 @@ class DSMConfig(CodeModulation, CodeOutput):
     combine: Literal["product", "linear", "angle"] = "product"  # [23]'s product of weighted
     # modulations; "linear": VPFM's weighted average (7)(8); "angle": the public code's
     # angle-space weighted sum
+    emergency_gamma: float | None = None  # code: 1.01 (about the buffer's edge); None: off.
+    # The public code's (GitHub Mikasatlx/VPFM-BioRob-EPFL) emergency push: a control point with
+    # Gamma below this is pushed out. The push's form is our reading: the approach toward the
+    # nearest such neighbour removed and v_max along its normal added, before the fusion
 
     def check(self):
         if not (self.c_n > 0 and self.c_e > 0):
@@ -44,6 +48,8 @@ class DSMConfig(CodeModulation, CodeOutput):
         if not self.beta > 0:
             yield "beta", f"must be positive, got {self.beta}"
         yield from self.modulation_problems()
+        if self.emergency_gamma is not None and not self.emergency_gamma > 1:
+            yield "emergency_gamma", f"must exceed 1, got {self.emergency_gamma}"
         pairwise = (self.no_tail_effect or self.radial_basis
                     or self.neighbor_velocity in ("code", "approaching_normal"))
         if self.combine == "product" and pairwise:
@@ -55,7 +61,8 @@ class DSMConfig(CodeModulation, CodeOutput):
                         c_n=self.c_n, c_e=self.c_e, beta=self.beta, **self.modulation_switches(),
                         neighbor_velocity=NEIGHBOR_VELOCITY[self.neighbor_velocity],
                         combine=COMBINE[self.combine],
-                        saturate_attraction=self.saturate_attraction)
+                        saturate_attraction=self.saturate_attraction,
+                        emergency_gamma=self.emergency_gamma or 0.0)
 
 
 @register("dsm", DSMConfig)

@@ -76,6 +76,7 @@ class Switches(NamedTuple):
     saturate_attraction: bool = False  # clip f(x) (1) to the robot's v_max before modulation
     gamma_crit_lo: float = 1.1  # Safe-HDSM critical Gamma near the goal
     gamma_crit_hi: float = 1.3  # ... and far from it
+    emergency_gamma: float = 0.0  # > 1: a point with Gamma below it gets DSM's emergency push
 
 
 def point_velocities(world: World, prox: Proximity, attractors: np.ndarray,
@@ -87,16 +88,18 @@ def point_velocities(world: World, prox: Proximity, attractors: np.ndarray,
                      world.poses[:, 1] - world.targets[:, 1])  # shared by local communication
     f_max = world.v_max[world.control_owner] if sw.saturate_attraction else np.full(
         len(prox.points), np.inf)
+    v_push = world.v_max[world.control_owner]  # the emergency push's speed
     return _kernel(prox.points, attractors, f_max, prox.point, prox.robot, prox.neighbor,
                    prox.distance, prox.normal, world.poses, world.velocities, world.buffer,
-                   world.sensing_radius, d_hat, *sw)
+                   world.sensing_radius, d_hat, v_push, *sw)
 
 
 @numba.njit(cache=True, nogil=True)
 def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, vel, buffer, r_sen,
-            d_hat, modulation, repulsion, distance, c_n, c_e, beta, no_tail_effect, cutoff,
-            radial_basis, neighbor_velocity, combine, repulsion_from, saturate_attraction,
-            gamma_crit_lo, gamma_crit_hi):  # pragma: no cover
+            d_hat, v_push, modulation, repulsion, distance, c_n, c_e, beta, no_tail_effect,
+            cutoff, radial_basis, neighbor_velocity, combine, repulsion_from,
+            saturate_attraction, gamma_crit_lo, gamma_crit_hi,
+            emergency_gamma):  # pragma: no cover
     n_pts = points.shape[0]
     f = np.empty((n_pts, 2))
     for p in range(n_pts):
@@ -212,6 +215,21 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
             s = code_safety_gain(gam[r], code_safety_range(d_hat[i], r_sen[i]))
             repelled[p] = s > 0.0
             rep[p, 0], rep[p, 1] = s * normal[r, 0], s * normal[r, 1]
+    if emergency_gamma > 1.0:  # DSM's emergency push (the public code's), from the nearest row
+        near = np.full(n_pts, -1, np.int64)
+        for r in range(len(point)):
+            p = point[r]
+            if gam[r] < emergency_gamma and (near[p] < 0 or dist[r] < dist[near[p]]):
+                near[p] = r
+        for p in range(n_pts):
+            r = near[p]
+            if r < 0:
+                continue
+            nx, ny = normal[r, 0], normal[r, 1]
+            s = max(-(xdot[p, 0] * nx + xdot[p, 1] * ny), 0.0) + v_push[p]
+            xdot[p, 0] += s * nx  # the approach along n removed, v_max away from R_k
+            xdot[p, 1] += s * ny
+            repelled[p] = True
     for p in range(n_pts):
         xdot[p, 0] += rep[p, 0]  # (13)
         xdot[p, 1] += rep[p, 1]

@@ -112,4 +112,4 @@ def layout_slacks(lay: dict[str, int]) -> list[str]:
     return [name for name in lay if name not in BASE_VARIABLES]
 
 
-__all__ = ["Context", "Fixed", "Barrier", "assemble", "layout", "box_bounds", "prune", "pad"]
+__all__ = ["Barrier", "Context", "Fixed", "assemble", "box_bounds", "layout", "pad", "prune"]

@@ -48,7 +48,7 @@ DEFAULT_CONSTRAINTS = ("robots", "omega", "speed")
 class VPFMQPConfig(VPFMConfig):
     solver: str = "clarabel"  # a back-end of `solvers.available()` (ADMM, osqp, needs many
     # iterations here: H is ill-conditioned when one control point dominates the weights)
-    profile: Literal["default", "realtime", "high_accuracy"] = "default"
+    profile: Literal["default", "realtime", "high_accuracy"] = "default"  # `solvers` settings
     # the QP's blocks (`coord methods` lists them), each a name or {name = "...", keys...}
     constraints: tuple[str | dict[str, Any], ...] = DEFAULT_CONSTRAINTS
     cone: Literal["auto", "soc", "kgon"] = "auto"  # auto: a cone where the back-end has cones
@@ -78,6 +78,13 @@ class VPFMQPConfig(VPFMConfig):
             blocks_.make_blocks(self.constraints)
         except CoordError as err:
             yield err.field or "constraints", err.problem
+
+    def check_scenario(self, scenario):
+        """(field, problem) of blocks that cannot work on `scenario` (e.g. wheels too slow)."""
+        for entry in self.constraints:
+            name, cfg = blocks_.parse_entry(entry)
+            for key, problem in getattr(cfg, "scenario_problems", lambda sc: ())(scenario):
+                yield f"constraints.{name}.{key}", problem
 
 
 @register("vpfm_qp", VPFMQPConfig)

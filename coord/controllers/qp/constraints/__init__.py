@@ -106,6 +106,11 @@ def config_class(name: str) -> type:
     return _REGISTRY[name][1]
 
 
+def block_class(name: str) -> type:
+    _load_all()
+    return _REGISTRY[name][0]
+
+
 def parse_entry(entry: str | dict[str, Any], *, file: str | None = None) -> tuple[str, Any]:
     """A `constraints` entry (a name or a table with `name`) as (name, its block config)."""
     _load_all()

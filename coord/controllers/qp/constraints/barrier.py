@@ -33,13 +33,26 @@ class BarrierConfig:
             yield "max_rows", f"must be at least 1, got {self.max_rows}"
 
 
+def nearest(i: np.ndarray, d: np.ndarray, n_robots: int, max_rows: int) -> np.ndarray:
+    """Indices of the `max_rows` smallest d of each robot i, grouped by robot, nearest first."""
+    order = np.argsort(i + d / (d.max(initial=0.0) + 1.0), kind="stable")  # by robot, nearest
+    # first (d scaled into [0, 1): one argsort instead of a lexsort)
+    owner = i[order]
+    bounds = np.searchsorted(owner, np.arange(n_robots + 1))
+    return order[np.arange(len(owner)) - bounds[owner] < max_rows]
+
+
 def barrier_rows(cfg: BarrierConfig, ctx, i: np.ndarray, d: np.ndarray, n: np.ndarray,
                  p_i: np.ndarray, v_k: np.ndarray, slack: str,
-                 reciprocal: bool = False) -> Barrier:
-    """The rows above for every (i, d, n, p_i, v_k), the `max_rows` nearest of each robot."""
+                 reciprocal: bool = False, selected: bool = False) -> Barrier:
+    """The rows above for every (i, d, n, p_i, v_k), the `max_rows` nearest of each robot
+    (`selected`: the inputs are those already, as `nearest` orders them)."""
     world, lay = ctx.world, ctx.layout
     if world.dt is None:
         raise ValueError("vpfm_qp's barrier rows need world.dt (set by the simulation)")
+    if not selected:
+        keep = nearest(i, d, world.n, cfg.max_rows)
+        i, d, n, p_i, v_k = i[keep], d[keep], n[keep], p_i[keep], v_k[keep]
     r = p_i - world.poses[i, :2]
     decay = cfg.alpha * (d - cfg.d_safe) / world.dt
     lower = -0.5 * decay if reciprocal else np.einsum("ij,ij->i", n, v_k) - decay
@@ -47,13 +60,7 @@ def barrier_rows(cfg: BarrierConfig, ctx, i: np.ndarray, d: np.ndarray, n: np.nd
     a[:, lay["vx"]], a[:, lay["vy"]] = n[:, 0], n[:, 1]
     a[:, lay["omega"]] = n[:, 1] * r[:, 0] - n[:, 0] * r[:, 1]
     a[:, lay[slack]] = 1.0
-    order = np.argsort(i + d / (d.max(initial=0.0) + 1.0), kind="stable")  # by robot, nearest
-    # first (d scaled into [0, 1): one argsort instead of a lexsort)
-    owner = i[order]
-    bounds = np.searchsorted(owner, np.arange(world.n + 1))
-    keep = np.arange(len(owner)) - bounds[owner] < cfg.max_rows  # the nearest
-    order = order[keep]
-    return Barrier(a[order], lower[order], owner[keep])
+    return Barrier(a, lower, i)
 
 
 def obstacle_rows(prox, n_robots: int, select) -> tuple[np.ndarray, ...]:

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from coord.controllers.qp.constraints import Barrier, Context, block
-from coord.controllers.qp.constraints.barrier import BarrierConfig, barrier_rows
+from coord.controllers.qp.constraints.barrier import BarrierConfig, barrier_rows, nearest
 from coord.sim.proximity import point_pairs
 
 
@@ -42,9 +42,13 @@ class Robots:
         n_robots = getattr(prox, "n_robots", world.n)
         i, k, d, p_i, p_k = point_pairs(prox)
         robot = k < n_robots  # robot-robot rows only (obstacles are the walls/user blocks')
-        i, k, d, p_i, p_k = i[robot], k[robot], d[robot], p_i[robot], p_k[robot]
+        if not robot.all():
+            i, k, d, p_i, p_k = i[robot], k[robot], d[robot], p_i[robot], p_k[robot]
+        keep = nearest(i, d, world.n, self.cfg.max_rows)  # the rows' math on these only
+        i, k, d, p_i, p_k = i[keep], k[keep], d[keep], p_i[keep], p_k[keep]
         v_k, p_ref = world.velocities[k], world.poses[k, :2]
         n = (p_i - p_k) / np.maximum(d, 1e-12)[:, None]
         v_pk = v_k[:, :2] + v_k[:, 2:3] * np.stack([-(p_k - p_ref)[:, 1],
                                                      (p_k - p_ref)[:, 0]], 1)
-        return barrier_rows(self.cfg, ctx, i, d, n, p_i, v_pk, self.slack, self.cfg.reciprocal)
+        return barrier_rows(self.cfg, ctx, i, d, n, p_i, v_pk, self.slack, self.cfg.reciprocal,
+                            selected=True)

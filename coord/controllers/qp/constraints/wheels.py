@@ -15,7 +15,6 @@ at least the scenario's v_max.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,6 +46,15 @@ class WheelsConfig:
         deg = self.wheel_angles or tuple(90.0 + 360.0 * k / self.wheels
                                          for k in range(self.wheels))
         return np.radians(np.asarray(deg, float))
+
+    def scenario_problems(self, scenario):
+        """The scenario's largest v_max (key v_max, or the top of v_max_range) unreachable."""
+        v = getattr(scenario, "v_max", None)
+        if v is None and getattr(scenario, "v_max_range", None) is not None:
+            v = max(scenario.v_max_range)
+        problem = None if v is None else self.v_max_problem(float(v))
+        if problem:
+            yield "wheel_speed_max", problem
 
     def v_max_problem(self, v_max: float) -> str | None:
         """Why this base cannot reach the speed v_max (None if it can)."""
