@@ -202,17 +202,44 @@ def test_user_rows_take_the_users_velocity():
 
 
 def test_workspace_rows_keep_every_control_point_inside_the_room():
-    w = _square_world([[0, 0, 0]], workspace=(-1.0, 1.0, -1.0, 1.2))
+    """Vertices r = (+-0.5, +-0.5) of a square at (0.2, 0.1) in [-1, 1] x [-1, 1.2]: per vertex
+    and side, the row (n, n x r, 1) >= -alpha (gap - d_safe) / dt, n the side's inward normal."""
+    w = _square_world([[0.2, 0.1, 0]], workspace=(-1.0, 1.0, -1.0, 1.2))
     out = _block("workspace", max_rows=16).rows(_ctx(w))
-    assert len(out.lo) == 16  # 4 vertices x 4 sides
-    # vertex (0.5, 0.5), right side: -(vx - omega r_y) >= -alpha (1 - 0.5 - d_safe) / dt
-    row = [-1.0, 0.0, 0.5, 1.0]
-    hit = [k for k in range(16) if np.allclose(out.a[k], row)]
-    assert any(out.lo[k] == pytest.approx(-0.5 * 0.48 / 0.1) for k in hit)
-    # top side y_max = 1.2 for (0.5, 0.5): -(vy + omega r_x) >= -alpha (0.7 - 0.02) / dt
-    hit = [k for k in range(16) if np.allclose(out.a[k], [0, -1, -0.5, 1])]
-    assert any(out.lo[k] == pytest.approx(-0.5 * 0.68 / 0.1) for k in hit)
+    expected = []
+    for rx, ry in [(0.5, -0.5), (0.5, 0.5), (-0.5, 0.5), (-0.5, -0.5)]:
+        x, y = 0.2 + rx, 0.1 + ry
+        for (nx, ny), gap in [((1, 0), x + 1.0), ((-1, 0), 1.0 - x), ((0, 1), y + 1.0),
+                              ((0, -1), 1.2 - y)]:
+            expected.append((nx, ny, ny * rx - nx * ry, 1.0, -0.5 * (gap - 0.02) / 0.1))
+    got = np.column_stack([out.a, out.lo])
+    np.testing.assert_allclose(np.array(sorted(map(tuple, got))), np.array(sorted(expected)),
+                               atol=1e-12)
+    assert out.lo[0] == max(out.lo)  # nearest first
     assert _block("workspace").rows(_ctx(_square_world([[0, 0, 0]]))).a.shape[0] == 0
+
+
+def test_each_block_takes_only_its_own_rows_of_a_shared_proximity():
+    """Rows after the interface: robot 0 vs robot 1, vs wall 0 (neighbor 2), vs the user
+    (neighbor 3); each barrier block reads its own."""
+    wall = Polygon(np.array([[0, -2], [1, -2], [1, 2], [0, 2]], float))
+    w = _square_world([[0, 0, 0], [2.0, 0, 0]])
+    w.walls = [(wall, np.array([-1.5, 0.0, 0.0]))]
+    w.user = UserDisc(radius=0.2, position=np.array([0.0, 1.4]), velocity=np.array([0.0, -1.0]))
+    pts = w.control_world()
+    rows = [(0, 1, 1.0, [-1.0, 0.0]), (3, 2, 0.5, [1.0, 0.0]), (1, 3, 0.4, [0.0, -1.0])]
+    prox = types.SimpleNamespace(
+        points=pts, point=np.array([r[0] for r in rows]), robot=np.zeros(3, np.int64),
+        neighbor=np.array([r[1] for r in rows]), distance=np.array([r[2] for r in rows]),
+        normal=np.array([r[3] for r in rows]), n_robots=2,
+        closest=pts[[r[0] for r in rows]] - np.array([r[2] for r in rows])[:, None]
+        * np.array([r[3] for r in rows]))
+    got = {name: _block(name).rows(_ctx(w, prox)) for name in ("robots", "walls", "user")}
+    assert len(got["walls"].lo) == 1 and got["walls"].a[0, 0] == 1.0
+    assert got["walls"].lo[0] == pytest.approx(-0.5 * 0.48 / 0.1)
+    assert len(got["user"].lo) == 1 and got["user"].a[0, 1] == -1.0
+    assert got["user"].lo[0] == pytest.approx(1.0 - 0.5 * 0.38 / 0.1)  # n . v_u = 1
+    assert set(got["robots"].owner) == {0, 1} and len(got["robots"].lo) == 2  # both ways
 
 
 # --- registration, limits held inside the QP, bad input --------------------------------------

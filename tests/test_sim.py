@@ -115,3 +115,16 @@ def test_without_acceleration_limits_commands_pass_bit_for_bit():
     world.velocities = np.array([[0.3, 0.1, -0.2]])
     world.step(cmd, 0.05)
     np.testing.assert_array_equal(world.velocities, cmd)
+
+
+def test_the_world_records_how_much_its_limits_changed_each_command():
+    from coord.sim.geometry import regular_polygon
+    from coord.sim.world import World
+
+    w = World(polygons=[regular_polygon(4, 0.2)] * 2, poses=np.zeros((2, 3)) + [[0, 0, 0], [3, 0, 0]],
+              targets=np.zeros((2, 3)), v_max=np.array([1.0, 1.0]), omega_max=np.array([2.0, 2.0]),
+              sensing_radius=np.full(2, 2.0), buffer=np.full(2, 0.1), accel_max=10.0)
+    w.step(np.array([[2.0, 0.0, 0.0], [0.3, 0.0, 0.0]]), 0.1)  # robot 0: speed limit
+    np.testing.assert_allclose(w.last_limit_excess, [0.5, 0.0], atol=1e-15)
+    w.step(np.array([[1.0, 0.0, 0.0], [-0.9, 0.0, 0.0]]), 0.1)  # robot 1: |dv| 1.2 > 1.0
+    np.testing.assert_allclose(w.last_limit_excess, [0.0, 0.2 / 0.9], atol=1e-12)

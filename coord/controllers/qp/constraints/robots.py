@@ -41,7 +41,7 @@ class Robots:
         world, prox = ctx.world, ctx.prox
         n_robots = getattr(prox, "n_robots", world.n)
         i, k, d, p_i, p_k = point_pairs(prox)
-        robot = k < n_robots  # robot-robot rows only (obstacles are the walls/user blocks')
+        robot = (k < n_robots) & (i < n_robots)  # robot pairs (obstacles: walls, user blocks)
         if not robot.all():
             i, k, d, p_i, p_k = i[robot], k[robot], d[robot], p_i[robot], p_k[robot]
         keep = nearest(i, d, world.n, self.cfg.max_rows)  # the rows' math on these only
