@@ -63,6 +63,8 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--steps", type=int, default=300)
     b.add_argument("--case", action="append", help="cases to run (default: all; "
                    "antipodal_10, hexagons_19, lattice_50, lattice_100, lattice_200)")
+    b.add_argument("--blocks", action="store_true",
+                   help="the time each constraint block adds to vpfm_qp (interleaved)")
 
     f = sub.add_parser("profile", help="every QP back-end on the same recorded VPFM-QP problems")
     f.add_argument("--json", action="store_true", help="one JSON object per back-end and line")
@@ -201,6 +203,12 @@ def _cmd_bench(a: argparse.Namespace) -> int:
     for m in methods:
         base.config_class(m)
     cases = bench.select_cases(a.case)
+    if a.blocks:
+        from coord.harness import block_costs
+
+        rows = [r for case in cases for r in block_costs.block_costs(case, a.steps)]
+        _print_rows(rows, a.json, block_costs.format_rows)
+        return 0
     _print_rows(bench.run(methods, a.steps, cases), a.json, bench.format_rows)
     return 0
 

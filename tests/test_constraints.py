@@ -359,3 +359,15 @@ def test_a_wheel_limit_below_the_scenarios_v_max_is_refused_before_running(tmp_p
 def _scenario_path() -> str:
     from pathlib import Path
     return str(Path("scenarios/dense_hexagons.toml").resolve())
+
+
+def test_bench_blocks_times_every_block_on_the_same_states(capsys):
+    from coord import cli
+    assert cli.main(["bench", "--blocks", "--case", "antipodal_10", "--steps", "2",
+                     "--json"]) == 0
+    import json
+    rows = [json.loads(x) for x in capsys.readouterr().out.strip().splitlines()]
+    costs = {r["block"] for r in rows if "block_cost_s" in r}
+    assert costs == {"robots", "omega", "speed", "accel", "wheels", "walls", "user",
+                     "workspace"}
+    assert next(r for r in rows if r["variant"] == "default")["vs_default"] == 1.0
