@@ -18,6 +18,8 @@ from coord.controllers.qp.constraints import BASE_VARIABLES, Barrier, Context, F
 
 @dataclass
 class Layout:
+    """The QP's variables by name: "vx", "vy", "omega", then the blocks' slacks."""
+
     names: tuple[str, ...]
 
     @property
@@ -74,18 +76,23 @@ def pad(rows: Barrier, n: int, n_vars: int) -> tuple[np.ndarray, np.ndarray, np.
     return a, lo, np.full((n, k), np.inf)
 
 
+def block_rows(blocks: list, ctx: Context, prune_rows: bool) -> list[Fixed | Barrier]:
+    """Every block's rows at this step, barrier rows pruned (`prune`) when `prune_rows` and
+    both the speed and the omega boxes are there."""
+    v_box, w_box = box_bounds(blocks, ctx.world)
+    pruning = prune_rows and np.isfinite(v_box).all() and np.isfinite(w_box).all()
+    out = [b.rows(ctx) for b in blocks]
+    return [prune(r, ctx.layout, v_box, w_box) if pruning and isinstance(r, Barrier) else r
+            for r in out]
+
+
 def assemble(blocks: list, ctx: Context, prune_rows: bool):
     """(A (N, m, n), lo, hi, cones per robot) of all blocks at this step."""
-    world, lay, nv, n = ctx.world, ctx.layout, ctx.n_vars, ctx.world.n
+    lay, nv, n = ctx.layout, ctx.n_vars, ctx.world.n
     parts_a, parts_lo, parts_hi, fixed = [], [], [], []
     cones: list[tuple] = [() for _ in range(n)]
-    v_box, w_box = box_bounds(blocks, world)
-    pruning = prune_rows and np.isfinite(v_box).all() and np.isfinite(w_box).all()
-    for b in blocks:
-        out = b.rows(ctx)
+    for out in block_rows(blocks, ctx, prune_rows):
         if isinstance(out, Barrier):
-            if pruning:
-                out = prune(out, lay, v_box, w_box)
             a, lo, hi = pad(out, n, nv)
             parts_a.append(a)
             parts_lo.append(lo)
@@ -112,4 +119,5 @@ def layout_slacks(lay: dict[str, int]) -> list[str]:
     return [name for name in lay if name not in BASE_VARIABLES]
 
 
-__all__ = ["Barrier", "Context", "Fixed", "assemble", "box_bounds", "layout", "pad", "prune"]
+__all__ = ["Barrier", "Context", "Fixed", "assemble", "block_rows", "box_bounds", "layout", "pad",
+           "prune"]

@@ -35,7 +35,7 @@ from coord.controllers.base import Command, StepInfo, register
 from coord.controllers.ds.fields import wls_system
 from coord.controllers.ds.vpfm import VPFM, VPFMConfig
 from coord.controllers.qp import constraints as blocks_
-from coord.controllers.qp.assembly import assemble, layout
+from coord.controllers.qp.assembly import assemble, block_rows, layout
 from coord.errors import CoordError
 from coord.sim.proximity import sense
 from coord.sim.world import World, limit_speed
@@ -182,20 +182,12 @@ class VPFMQP(VPFM):
     def barrier_rows(self, world: World, prox) -> list[np.ndarray]:
         """Per robot, the barrier blocks' rows [a (n_vars,), lower bound] after pruning (as the
         QP gets them, before padding), for tests and diagnostics."""
-        from coord.controllers.qp.assembly import box_bounds, prune
-
         ctx = blocks_.Context(world, prox, self.layout.index, self.n_vars, self.uses_cone,
                               self.cfg.kgon_sides)
-        v_box, w_box = box_bounds(self.blocks, world)
-        pruning = self.cfg.prune_rows and np.isfinite(v_box).all() and np.isfinite(w_box).all()
         out = [np.empty((0, self.n_vars + 1)) for _ in range(world.n)]
-        for b in self.blocks:
-            rows = b.rows(ctx)
-            if not isinstance(rows, blocks_.Barrier):
-                continue
-            if pruning:
-                rows = prune(rows, self.layout.index, v_box, w_box)
-            for i in range(world.n):
-                sel = rows.owner == i
-                out[i] = np.vstack([out[i], np.column_stack([rows.a[sel], rows.lo[sel]])])
+        for rows in block_rows(self.blocks, ctx, self.cfg.prune_rows):
+            if isinstance(rows, blocks_.Barrier):
+                for i in range(world.n):
+                    sel = rows.owner == i
+                    out[i] = np.vstack([out[i], np.column_stack([rows.a[sel], rows.lo[sel]])])
         return out
