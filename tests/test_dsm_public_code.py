@@ -6,7 +6,10 @@ on the point (the nearest control point's desired velocity leaves the neighbour 
 but the attraction f = x_hat - x (1) is a few m/s far from the goal: the modulated tangent
 (lambda_e = 1 + 1/Gamma ~ 2) dominates every point's velocity, and the rigid-body fusion (17)
 followed by the speed limit turns the point's separation into an approach. Clipping f to v_max
-before the modulation (`saturate_attraction`) removes the collision.
+before the modulation (`saturate_attraction`) removes the collision of the four (and those at
+Table II r = 0.1). With ten robots at Table I the output stage's 0.6 m/s clip (most robots
+then share one speed) and the simultaneous update make them arrive together; the public code
+moves its robots one after another, which breaks that symmetry.
 """
 
 from __future__ import annotations
@@ -57,3 +60,46 @@ def test_dsm_collides_because_the_unsaturated_attraction_swamps_the_push_after_f
     assert fused @ n < -0.1  # the fused, speed-limited robot drives the point into R_k
     assert _run({"emergency_gamma": None})[0] == "collision"  # not the push's absence
     assert _run({"saturate_attraction": True})[0] == "converged"  # f clipped to v_max (1)
+
+
+def _table1(extra: dict, sequential: bool, seed: int = 0) -> str:
+    """Table I at r = 0.1 under the preset; `sequential`: the robots move one after another,
+    each from the state its predecessors left (as the public code's loop does), else all
+    together (as this simulator does)."""
+    from coord.sim.world import limit_acceleration, wrap_angle
+
+    keys, scen = presets.expand("dsm", {"preset": "public_code", **extra})
+    sc = scenarios.load("scenarios/antipodal.toml", {"radius": 0.1, **scen})
+    rng = np.random.default_rng(seed)
+    world = scenarios.build(sc, rng)
+    world.dt = sc.dt
+    ctrl = make_controller("dsm", keys)
+    ctrl.reset(world, rng)
+    cw = CollisionWorld(world.polygons)
+    for k in range(sc.steps):
+        if not sequential:
+            world.step(ctrl.command(world, k * sc.dt).velocities, sc.dt)
+        for i in range(world.n) if sequential else ():
+            v = limit_acceleration(world.saturate(ctrl.command(world, k * sc.dt).velocities),
+                                   world.velocities, world.accel_max * sc.dt,
+                                   world.alpha_max * sc.dt)[i]
+            world.velocities[i] = v
+            world.poses[i] = world.poses[i] + sc.dt * v
+            world.poses[i, 2] = wrap_angle(world.poses[i, 2])
+        cw.set_poses(world.poses)
+        if cw.min_distance() <= 1e-9:
+            return "collision"
+        if world.converged().all():
+            return "converged"
+    return "deadlock"
+
+
+def test_at_table_one_the_simultaneous_update_and_the_output_clip_make_the_rest():
+    """Ten robots meeting at the centre: even with f clipped, the output stage's 0.6 m/s clip
+    gives most robots the same speed and they arrive together; moving them one after another
+    (the public code's loop) or without the output filter, DSM converges."""
+    clipped = {"saturate_attraction": True}
+    assert _table1(clipped, sequential=False) == "collision"
+    assert _table1(clipped, sequential=True) == "converged"
+    assert _table1({**clipped, "code_output_filter": False}, sequential=False) == "converged"
+    assert _table1({}, sequential=True) == "collision"  # f unclipped: collides either way
