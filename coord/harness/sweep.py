@@ -81,7 +81,7 @@ def load_experiment(path: str | Path) -> tuple[Experiment, Path]:
         params, scen = presets.expand(method, exp.method_params.get(method), file=str(path),
                                       field=f"method_params.{method}.preset")
         try:
-            controllers.make_controller(method, params, source=str(path))
+            cfg = controllers.make_controller(method, params, source=str(path)).cfg
         except CoordError as err:
             raise CoordError(err.problem, file=str(path),
                              field=f"methods: {err.field}" if err.field else "methods") from None
@@ -89,11 +89,8 @@ def load_experiment(path: str | Path) -> tuple[Experiment, Path]:
             # every grid point must be a valid scenario (with the preset's scenario keys)
             sc = scenarios.load(scenario_path, {**scen, **point},
                                 overrides_from=f"{path} [grid]")
-            check = getattr(controllers.config_class(method), "check_scenario", None)
-            for problem in check(controllers.make_controller(method, params).cfg, sc) \
-                    if check else ():
-                raise CoordError(problem[1], file=str(path),
-                                 field=f"method_params.{method}.{problem[0]}")
+            for key, problem in getattr(cfg, "check_scenario", lambda _: ())(sc):
+                raise CoordError(problem, file=str(path), field=f"method_params.{method}.{key}")
     return exp, scenario_path
 
 
