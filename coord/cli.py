@@ -1,4 +1,4 @@
-"""The `coord` command: run | sweep | table | bench | profile.
+"""The `coord` command: run | sweep | table | migrate | bench | profile.
 
 A user's mistake exits with status 2 and one line on stderr, never a traceback.
 """
@@ -51,6 +51,20 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     s.add_argument("--db", default=DEFAULT_DB, help=f"results database (default {DEFAULT_DB})")
     s.add_argument("--no-table", action="store_true", help="do not print the tables afterwards")
+    s.add_argument("--executor", choices=("serial", "process", "ray"),
+                   help="where episodes run (default: serial, or process with --jobs > 1)")
+    s.add_argument("--address", help="Ray cluster address (default: start a local Ray)")
+    s.add_argument("--episode-timeout", type=float, default=1800.0, metavar="SECONDS",
+                   help="an episode running longer is stored as a timeout (default 1800)")
+    s.add_argument("--retry-failed", action="store_true",
+                   help="run failed and timed-out episodes again")
+
+    m = sub.add_parser("migrate", help="give a results database's rows their content keys")
+    m.add_argument("source", help="results database (legacy or current format)")
+    m.add_argument("experiments", nargs="+", help="experiment files whose jobs claim the rows")
+    m.add_argument("--into", metavar="DB", help="insert into this database (default: in place)")
+    m.add_argument("--skip-unclaimed", action="store_true",
+                   help="leave out rows no experiment claims (default: refuse)")
 
     t = sub.add_parser("table", help="tables in the paper's layout from the results store")
     t.add_argument("--db", default=DEFAULT_DB, help=f"results database (default {DEFAULT_DB})")
@@ -123,27 +137,41 @@ def _tables(db: str, experiments: list[str] | None, out: str | None,
 
     paper = report.load_paper_tables()
     parts = []
-    with ResultStore(db) as store:
-        names = experiments or store.experiments()
+    if out and Path(out).exists() and not Path(out).is_dir():
+        raise CoordError("exists and is not a directory", file=out, field="--out")
+    with ResultStore(db, create=False) as store:
+        names = experiments or store.tables()
         if not names:
             raise CoordError("the results database holds no experiments yet (run coord sweep)",
                              file=db)
-        for name in names:
-            rows = [r for r in store.records(name) if max_runs is None or r["run"] < max_runs]
+        tables: dict[str, list[dict]] = {}
+        for name in names:  # a paper table's id or an experiment's name
+            rows = store.records(table=name) or store.records(name)
+            rows = [r for r in rows if max_runs is None or r["run"] < max_runs]
             if not rows:
                 raise CoordError(f"no results for experiment {name!r} (have: "
                                  f"{', '.join(store.experiments()) or 'none'})", file=db)
+            for r in rows:
+                tables.setdefault(r["table_id"], []).append(r)
+        for table_id, rows in tables.items():
             groups = report.group_records(rows)
-            md = report.markdown_table(name, groups, paper)
+            md = report.markdown_table(table_id, groups, paper)
             parts.append(md)
             if out:
-                Path(out).mkdir(parents=True, exist_ok=True)
-                (Path(out) / f"{name}.md").write_text(md + "\n")
-                report.write_csv(groups, Path(out) / f"{name}.csv")
+                try:
+                    Path(out).mkdir(parents=True, exist_ok=True)
+                    (Path(out) / f"{table_id}.md").write_text(md + "\n")
+                except OSError as exc:
+                    raise CoordError(f"cannot write: {exc.strerror or exc}", file=out,
+                                     field="--out") from None
+                report.write_csv(groups, Path(out) / f"{table_id}.csv")
     return "\n\n".join(parts)
 
 
 def _cmd_sweep(a: argparse.Namespace) -> int:
+    import math
+
+    from coord.harness import executors
     from coord.harness.store import ResultStore
     from coord.harness.sweep import load_experiment, sweep
 
@@ -151,20 +179,42 @@ def _cmd_sweep(a: argparse.Namespace) -> int:
         raise CoordError(f"--runs must be at least 1, got {a.runs}")
     if a.jobs < 1:
         raise CoordError(f"--jobs must be at least 1, got {a.jobs}")
-    names, failed = [], []
+    if not (math.isfinite(a.episode_timeout) and a.episode_timeout > 0):
+        raise CoordError(f"must be a positive number of seconds, got {a.episode_timeout}",
+                         field="--episode-timeout")
+    name = a.executor or ("process" if a.jobs > 1 else "serial")
+    if a.address and name != "ray":
+        raise CoordError("only the ray executor takes an address", field="--address")
+    tables, failed = [], []
     for path in a.experiments:
         exp, _ = load_experiment(path)  # validate every file before running any
-        names.append(exp.name)
-    with ResultStore(a.db) as store:
+        tables.append(exp.table_id)
+    executor = executors.make_executor(name, jobs=a.jobs, timeout=a.episode_timeout,
+                                       address=a.address)
+    with ResultStore(a.db, writable=True) as store:
         for path in a.experiments:
-            before, now, errors = sweep(path, store, runs=a.runs, jobs_n=a.jobs)
-            print(f"{path}: {now} episodes run, {before} already stored", file=sys.stderr)
-            failed += errors
+            res = sweep(path, store, runs=a.runs, executor=executor, timeout=a.episode_timeout,
+                        retry_failed=a.retry_failed)
+            print(f"{path}: {res.summary()}", file=sys.stderr)
+            failed += res.failures
     for line in failed:
         print(f"coord: episode failed: {line}", file=sys.stderr)
     if not a.no_table:
-        print(_tables(a.db, names, None, max_runs=a.runs))
+        print(_tables(a.db, list(dict.fromkeys(tables)), None, max_runs=a.runs))
     return 1 if failed else 0
+
+
+def _cmd_migrate(a: argparse.Namespace) -> int:
+    from coord.harness.migrate import migrate
+
+    rep = migrate(a.source, a.experiments, a.into, skip_unclaimed=a.skip_unclaimed)
+    if rep.problems:
+        shown = rep.problems[:5]
+        more = f" (and {len(rep.problems) - 5} more)" if len(rep.problems) > 5 else ""
+        raise CoordError(f"nothing migrated: {len(rep.problems)} rows refused, e.g. "
+                         f"{'; '.join(shown)}{more}", file=a.source)
+    print(f"{a.source}: {rep.summary()} ({a.into or 'in place'})", file=sys.stderr)
+    return 0
 
 
 def _cmd_table(a: argparse.Namespace) -> int:
@@ -185,6 +235,8 @@ def _cmd_bench(a: argparse.Namespace) -> int:
     from coord.controllers import base
     from coord.harness import bench
 
+    if not 1 <= a.steps <= 100_000:
+        raise CoordError(f"--steps must be between 1 and 100000, got {a.steps}")
     methods = a.method or ["vpfm"]
     for m in methods:
         base.config_class(m)
@@ -201,8 +253,8 @@ def _cmd_profile(a: argparse.Namespace) -> int:
         if name not in solvers.available():
             raise CoordError(f"unknown back-end {name!r} (available: "
                              f"{', '.join(solvers.available())})", field="--backend")
-    if a.steps < 1:
-        raise CoordError(f"--steps must be at least 1, got {a.steps}")
+    if not 1 <= a.steps <= 100_000:
+        raise CoordError(f"--steps must be between 1 and 100000, got {a.steps}")
     _print_rows(profile.profile(a.backend, steps=a.steps), a.json,
                 profile.format_rows)
     return 0
@@ -210,7 +262,16 @@ def _cmd_profile(a: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     commands: dict[str, Any] = {"run": _cmd_run, "sweep": _cmd_sweep, "table": _cmd_table,
-                                "bench": _cmd_bench, "profile": _cmd_profile}
+                                "bench": _cmd_bench, "profile": _cmd_profile,
+                                "migrate": _cmd_migrate}
+    import signal
+    import threading
+
+    def _terminated(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt  # SIGTERM ends a sweep as Ctrl-C does
+
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminated) if main_thread else None
     try:
         args = _parser().parse_args(argv)
         return commands[args.command](args)
@@ -220,6 +281,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("coord: interrupted (stored results are kept; rerun to resume)", file=sys.stderr)
         return 130
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -229,7 +229,7 @@ def test_table_unknown_experiment_with_other_results(tmp_path: Path, capsys) -> 
            "tpi_s": 1e-4, "tpi_std_s": 1e-5, "steps": 10, "min_clearance_m": 0.5,
            "makespan_s": None}
     with ResultStore(db) as store:
-        store.put("other", "vpfm", {"radius": 0.1}, 0, 1, rec)
+        store.put("other", "other", "k0", "vpfm", {"radius": 0.1}, {}, 0, 1, rec)
     rc, out, err = call(["table", "--db", str(db), "--experiment", "nope"], capsys)
     _assert_user_error(rc, out, err)
     assert "nope" in err and "other" in err

@@ -19,6 +19,19 @@ from coord.harness.store import ResultStore, canonical_params, git_revision, pac
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def put(store: ResultStore, experiment: str, method: str, params: dict, run: int, seed: int,
+        record: dict, table: str | None = None) -> bool:
+    """Store a row keyed by its identity (what a sweep keys by content)."""
+    key = f"{experiment}|{method}|{canonical_params(params)}|{run}"
+    return store.put(experiment, table or experiment, key, method, params,
+                     {"method": method, "scenario": params, "config": {}}, run, seed, record)
+
+
+def done_keys(store: ResultStore, experiment: str) -> set:
+    return {(r["method"], canonical_params(r["params"]), r["run"])
+            for r in store.records(experiment)}
+
+
 def _record(run: int) -> dict:
     return {"outcome": "converged" if run % 2 == 0 else "deadlock", "robot_convergence": 0.5,
             "t_conv_s": 12.5 if run % 2 == 0 else None, "dist_ratio": 1.2, "tpi_s": 0.01,
@@ -39,10 +52,10 @@ def test_round_trip(tmp_path: Path) -> None:
     path = tmp_path / "sub" / "dir" / "res.db"
     params = {"radius": 0.1, "n": 10}
     with ResultStore(path) as store:
-        assert store.put("exp1", "vpfm", params, 0, 42, _record(0)) is True
-        store.put("exp1", "dsm", params, 0, 42, _record(1))
+        assert put(store, "exp1", "vpfm", params, 0, 42, _record(0)) is True
+        put(store, "exp1", "dsm", params, 0, 42, _record(1))
         rec3 = {**_record(3), "steps": np.int64(128), "tpi_s": np.float32(0.5)}
-        store.put("exp2", "vpfm", {"radius": 0.9}, 3, 7, rec3)
+        put(store, "exp2", "vpfm", {"radius": 0.9}, 3, 7, rec3)
         assert store.experiments() == ["exp1", "exp2"]
         rows = store.records("exp1", "vpfm")
         assert len(rows) == 1 and len(store.records()) == 3
@@ -103,16 +116,16 @@ def test_resume_semantics(tmp_path: Path) -> None:
     keys = [("vpfm" if i % 2 else "dsm", {"radius": 0.1 * (i % 3)}, i) for i in range(10)]
     with ResultStore(path) as store:
         for method, params, run in keys[:5]:
-            store.put("e", method, params, run, run, _record(run))
+            put(store, "e", method, params, run, run, _record(run))
     with ResultStore(path) as store:
-        done = store.done_keys("e")
+        done = done_keys(store, "e")
         assert done == {(m, canonical_params(p), r) for m, p, r in keys[:5]}
-        assert store.done_keys("other") == set()
+        assert done_keys(store, "other") == set()
         for method, params, run in keys:
             if (method, canonical_params(params), run) not in done:
-                assert store.put("e", method, params, run, run, _record(run))
+                assert put(store, "e", method, params, run, run, _record(run))
         # putting an existing key again is ignored and keeps the first row
-        assert store.put("e", *keys[0][:3], 999, {"outcome": "collision"}) is False
+        assert put(store, "e", *keys[0][:3], 999, {"outcome": "collision"}) is False
         rows = store.records("e")
         assert len(rows) == 10
         assert len({(r["method"], json.dumps(r["params"]), r["run"]) for r in rows}) == 10
@@ -125,7 +138,9 @@ WRITER = textwrap.dedent("""
     from coord.harness.store import ResultStore
     store = ResultStore(sys.argv[1])
     for run in range(int(sys.argv[2])):
-        store.put("crash", "vpfm", {"radius": 0.1}, run, run, {"steps": run, "pad": "x" * 2000})
+        store.put("crash", "crash", 'crash|vpfm|{"radius":0.1}|' + str(run), "vpfm",
+                  {"radius": 0.1}, {}, run, run,
+              {"outcome": "deadlock", "steps": run, "pad": "x" * 2000})
         print(run, flush=True)
         time.sleep(0.002)
 """)
@@ -147,16 +162,16 @@ def test_killed_writer(tmp_path: Path) -> None:
     key = canonical_params({"radius": 0.1})
     with ResultStore(path) as store:
         rows = store.records("crash")
-        done = store.done_keys("crash")
+        done = done_keys(store, "crash")
         assert 30 <= len(rows) < total and len(done) == len(rows)
         for row in rows:  # every stored row is complete
-            assert row["record"] == {"steps": row["run"], "pad": "x" * 2000}
+            assert row["record"] == {"outcome": "deadlock", "steps": row["run"], "pad": "x" * 2000}
             assert row["seed"] == row["run"] and row["created_at"]
         for run in range(total):
             if ("vpfm", key, run) not in done:
-                store.put("crash", "vpfm", {"radius": 0.1}, run, run, {"steps": run})
+                put(store, "crash", "vpfm", {"radius": 0.1}, run, run, {"outcome": "deadlock", "steps": run})
     with ResultStore(path) as store:
-        assert store.done_keys("crash") == {("vpfm", key, run) for run in range(total)}
+        assert done_keys(store, "crash") == {("vpfm", key, run) for run in range(total)}
         assert sorted(r["run"] for r in store.records("crash")) == list(range(total))
 
 
@@ -182,5 +197,5 @@ def test_not_sqlite(tmp_path: Path) -> None:
 def test_bad_record(tmp_path: Path) -> None:
     with ResultStore(tmp_path / "r.db") as store:
         with pytest.raises(CoordError):
-            store.put("e", "m", {}, 0, 0, {"x": object()})
+            put(store, "e", "m", {}, 0, 0, {"outcome": "deadlock", "x": object()})
         assert store.records() == []

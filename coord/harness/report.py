@@ -22,6 +22,7 @@ except ModuleNotFoundError:  # pragma: no cover - Python 3.10
 from coord.errors import CoordError
 from coord.harness.metrics import aggregate
 from coord.harness.store import canonical_params, git_revision, package_versions
+from coord.sim.record import OUTCOMES
 
 PAPER_TABLES_PATH = Path(__file__).resolve().parents[2] / "results" / "paper_tables.toml"
 METHOD_NAMES = {"polytopic_vo": "Polytopic-VO", "cbf_mpc": "CBF-MPC", "dsm": "DSM", "vpf": "VPF",
@@ -97,22 +98,58 @@ def method_display(method: str) -> str:
     return METHOD_NAMES.get(method, method)
 
 
+def _flat(settings: dict[str, Any]) -> dict[str, Any]:
+    """Resolved settings as label keys: scenario keys plain, controller keys ``method.key``."""
+    method = settings.get("method", "")
+    out = {k: v for k, v in settings.get("scenario", {}).items() if k != "family"}
+    out.update({f"{method}.{k}": v for k, v in settings.get("config", {}).items()})
+    return out
+
+
 def group_records(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Group store rows by (method, params) and aggregate their ``record`` dicts."""
-    buckets: dict[tuple[str, str], list[dict[str, Any]]] = {}
-    for row in rows:
-        buckets.setdefault((row["method"], canonical_params(row["params"])), []).append(row)
+    """Group store rows by (method, resolved settings), one row per episode key, and
+    aggregate their ``record`` dicts (episodes that failed or timed out are counted apart:
+    ``agg["n_failed"]``, ``agg["n_timeout"]``). Rows without settings (plain dicts) group by
+    params. Groups whose params coincide but whose settings differ get the differing
+    settings in their ``params`` (so their labels differ)."""
+    buckets: dict[tuple[str, str], dict[str, dict[str, Any]]] = {}
+    for i, row in enumerate(rows):
+        settings = row.get("settings")
+        ident = canonical_params(settings) if settings else canonical_params(row["params"])
+        buckets.setdefault((row["method"], ident), {}).setdefault(row.get("key") or str(i), row)
     groups = []
-    for (method, _), items in sorted(buckets.items()):
+    for (method, _), by_key in buckets.items():
+        items = list(by_key.values())
         versions: list[dict[str, Any]] = []
         for it in items:
             if it.get("versions") and it["versions"] not in versions:
                 versions.append(it["versions"])
         revs = sorted({it["git_rev"] for it in items if it.get("git_rev")})
-        groups.append({"method": method, "params": items[0]["params"],
-                       "agg": aggregate([it["record"] for it in items]),
+        scored = [it["record"] for it in items if it["record"].get("outcome") in OUTCOMES]
+        agg = aggregate(scored)
+        for outcome in ("failed", "timeout"):
+            agg[f"n_{outcome}"] = sum(1 for it in items if it["record"].get("outcome") == outcome)
+        groups.append({"method": method, "params": dict(items[0]["params"]),
+                       "settings": items[0].get("settings"), "agg": agg,
                        "versions": versions, "git_revs": revs})
+    groups.sort(key=lambda g: (g["method"], canonical_params(g["params"]),
+                               canonical_params(g["settings"] or {})))
+    _disambiguate(groups)
     return groups
+
+
+def _disambiguate(groups: list[dict[str, Any]]) -> None:
+    clash: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for g in groups:
+        clash.setdefault((g["method"], canonical_params(g["params"])), []).append(g)
+    for same in clash.values():
+        if len(same) < 2 or not all(g["settings"] for g in same):
+            continue
+        flats = [_flat(g["settings"]) for g in same]
+        keys = sorted({k for f in flats for k in f})
+        differ = [k for k in keys if len({canonical_params({"v": f.get(k)}) for f in flats}) > 1]
+        for g, f in zip(same, flats):
+            g["params"].update({k: f.get(k) for k in differ})
 
 
 def _same(a: Any, b: Any) -> bool:
@@ -252,8 +289,9 @@ def markdown_table(table_id: str, groups: list[dict[str, Any]], paper: dict[str,
     show_density = key not in (None, "density_pct") and any("density_pct" in r for r in rows)
     heads = ([HEADERS.get(key, key.replace("_", " ").capitalize())] if key else [])
     heads += (["Density [%]"] if show_density else []) + ["Method", "n"]
-    heads += [HEADERS[c] for c in cols]
     entries = _entries(groups, rows, key)
+    timeouts = any(e[3] and e[3]["agg"].get("n_timeout") for e in entries)
+    heads += (["Timeout"] if timeouts else []) + [HEADERS[c] for c in cols]
     cells = [(e[0], e[1]) for e in entries]
     lines = []
     for kv, method, prow, group in entries:
@@ -263,7 +301,9 @@ def markdown_table(table_id: str, groups: list[dict[str, Any]], paper: dict[str,
             dens = [r["density_pct"] for r in rows if "density_pct" in r and _same(r[key], kv)]
             line.append(f"{dens[0]:g}" if dens else "-")
         agg = group["agg"] if group else None
-        line += [_label(group, method, key, dup), str(agg["n"]) if agg else "0"]
+        line += [_label(group, method, key, dup), _n_cell(agg)]
+        if timeouts:
+            line.append(str(agg.get("n_timeout", 0)) if agg else "0")
         line += [f"{_ours(c, agg)} ({_paper(c, prow)})" for c in cols]
         lines.append("| " + " | ".join(line) + " |")
     num = table_id[5:] if table_id.startswith("table") else ""
@@ -273,12 +313,21 @@ def markdown_table(table_id: str, groups: list[dict[str, Any]], paper: dict[str,
     return "\n".join(head + lines + ["", _footer(groups, date), ""])
 
 
+def _n_cell(agg: dict[str, Any] | None) -> str:
+    """Scored episodes, and those that failed (no result): "97, 3 failed"."""
+    if not agg:
+        return "0"
+    failed = agg.get("n_failed", 0)
+    return f"{agg['n']}, {failed} failed" if failed else str(agg["n"])
+
+
 def csv_row(group: dict[str, Any]) -> dict[str, Any]:
     """The flat CSV fields of one group (None -> empty cell)."""
     agg, out = group["agg"], {"method": group["method"]}
     out["params"] = canonical_params(group["params"])
     out.update({f"param_{k}": v for k, v in sorted(group["params"].items())})
     out["n"], out["n_converged"] = agg.get("n"), agg.get("n_converged")
+    out["n_failed"], out["n_timeout"] = agg.get("n_failed", 0), agg.get("n_timeout", 0)
     for name in ("scr", "coll", "dead"):
         ci = agg.get(f"{name}_ci") or (None, None)
         out.update({name: agg.get(name), f"{name}_lo": ci[0], f"{name}_hi": ci[1]})

@@ -1,8 +1,16 @@
-"""SQLite results store: one row per episode, committed immediately (crash-safe resume).
+"""SQLite results store: one row per (experiment, episode key), committed at once.
 
-A row's key is ``(experiment, method, params, run)`` where ``params`` is the canonical JSON
-of the parameter dict (``canonical_params``).  ``put`` uses ``INSERT OR IGNORE``: putting an
-existing key again leaves the first row untouched and returns False.
+An episode's `key` is its content key (`episodes.episode_key`: resolved settings, seed, record
+format). A row also holds the experiment's name, the paper table it belongs to (`table_id`),
+the experiment's overrides (`params`), the resolved settings as JSON, the run index and seed,
+the record (outcome "failed" or "timeout" with an `error` when the episode gave no result),
+package versions and the git revision. The same episode in two experiments is two rows with
+one key (run once, stored for both). Only the driver of a sweep writes; writes wait for a busy
+database (`BUSY_TIMEOUT_S` per attempt, retried up to `BUSY_GIVE_UP_S`). Before running an
+episode a sweep claims its key (`claims`), so two sweeps on one database share the work.
+
+A database of the legacy format (rows keyed by experiment name and params) is refused with the
+command that migrates it (`coord migrate`).
 """
 
 from __future__ import annotations
@@ -10,12 +18,16 @@ from __future__ import annotations
 import datetime as _dt
 import importlib.metadata
 import json
+import os
 import platform
+import socket
 import sqlite3
 import subprocess
+import time
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from types import TracebackType
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 
@@ -27,28 +39,49 @@ if TYPE_CHECKING:
 TABLE = "episodes"
 SCHEMA = f"""CREATE TABLE IF NOT EXISTS {TABLE} (
     experiment TEXT NOT NULL,
+    key TEXT NOT NULL,
+    table_id TEXT NOT NULL,
     method TEXT NOT NULL,
     params TEXT NOT NULL,
+    settings TEXT NOT NULL,
     run INTEGER NOT NULL,
-    seed INTEGER,
-    outcome TEXT,
+    seed INTEGER NOT NULL,
+    outcome TEXT NOT NULL,
     robot_convergence REAL,
     t_conv_s REAL,
     dist_ratio REAL,
     tpi_s REAL,
     steps INTEGER,
     min_clearance_m REAL,
-    record TEXT,
+    error TEXT,
+    record TEXT NOT NULL,
     versions TEXT,
     git_rev TEXT,
     created_at TEXT,
-    PRIMARY KEY (experiment, method, params, run)
+    PRIMARY KEY (experiment, key)
 )"""
-_COPIED = ("outcome", "robot_convergence", "t_conv_s", "dist_ratio", "tpi_s", "steps",
-           "min_clearance_m")
-_JSON_COLS = ("params", "record", "versions")
+CLAIMS = """CREATE TABLE IF NOT EXISTS claims (
+    key TEXT PRIMARY KEY,
+    owner TEXT NOT NULL,
+    host TEXT NOT NULL,
+    pid INTEGER NOT NULL,
+    claimed_at REAL NOT NULL
+)"""
+INDEX = f"CREATE INDEX IF NOT EXISTS {TABLE}_by_key ON {TABLE} (key)"
+LEGACY_SCHEMA = f"""CREATE TABLE {TABLE} (
+    experiment TEXT NOT NULL, method TEXT NOT NULL, params TEXT NOT NULL, run INTEGER NOT NULL,
+    seed INTEGER, outcome TEXT, robot_convergence REAL, t_conv_s REAL, dist_ratio REAL,
+    tpi_s REAL, steps INTEGER, min_clearance_m REAL, record TEXT, versions TEXT, git_rev TEXT,
+    created_at TEXT, PRIMARY KEY (experiment, method, params, run))"""
+COPIED = ("outcome", "robot_convergence", "t_conv_s", "dist_ratio", "tpi_s", "steps",
+          "min_clearance_m", "error")
+COLUMNS = ("experiment", "key", "table_id", "method", "params", "settings", "run", "seed",
+           *COPIED, "record", "versions", "git_rev", "created_at")
+JSON_COLS = ("params", "settings", "record", "versions")
+BUSY_TIMEOUT_S = 60.0     # one attempt's wait for a lock held by another process
+BUSY_GIVE_UP_S = 3600.0   # then the write is retried until this much time has passed
 _PACKAGES = ("numpy", "scipy", "shapely", "python-fcl", "coord")
-Key = tuple[str, str, str, int]
+T = TypeVar("T")
 
 
 def _json_default(obj: Any) -> Any:
@@ -74,6 +107,13 @@ def canonical_params(params: dict[str, Any]) -> str:
         return json.dumps(params, sort_keys=True, separators=(",", ":"), default=_json_default)
     except (TypeError, ValueError) as exc:
         raise CoordError(f"params are not JSON serializable: {exc}", field="params") from exc
+
+
+def record_json(record: dict[str, Any]) -> str:
+    try:
+        return json.dumps(record, sort_keys=True, default=_json_default)
+    except (TypeError, ValueError) as exc:
+        raise CoordError(f"record is not JSON serializable: {exc}", field="record") from exc
 
 
 def package_versions() -> dict[str, str | None]:
@@ -108,36 +148,56 @@ def git_revision(directory: Path | None = None) -> str | None:
     return rev + "+dirty" if diff.returncode == 1 else rev
 
 
-def _table_info(conn: sqlite3.Connection) -> list[tuple[Any, ...]]:
-    return [tuple(r) for r in conn.execute(f"PRAGMA table_info({TABLE})").fetchall()]
+def table_info(conn: sqlite3.Connection, table: str) -> list[tuple[Any, ...]]:
+    return [tuple(r) for r in conn.execute(f"PRAGMA table_info({table})").fetchall()]
 
 
-def _expected_table_info() -> list[tuple[Any, ...]]:
+def _expected(*ddl: str) -> list[list[tuple[Any, ...]]]:
     mem = sqlite3.connect(":memory:")
     try:
-        mem.execute(SCHEMA)
-        return _table_info(mem)
+        for d in ddl:
+            mem.execute(d)
+        return [table_info(mem, name) for name in (TABLE, "claims")][:len(ddl)]
     finally:
         mem.close()
 
 
-class ResultStore:
-    """Episode results in an SQLite file (WAL mode); usable as a context manager."""
+def is_legacy(conn: sqlite3.Connection) -> bool:
+    """Whether the database holds the legacy episode table."""
+    return table_info(conn, TABLE) == _expected(LEGACY_SCHEMA)[0]
 
-    def __init__(self, path: str | Path) -> None:
+
+def _busy(exc: sqlite3.OperationalError) -> bool:
+    text = str(exc).lower()
+    return "locked" in text or "busy" in text
+
+
+class ResultStore:
+    """Episode results in an SQLite file (WAL mode); usable as a context manager.
+
+    `create=False` refuses a missing file (for readers); `writable=True` checks at once that
+    rows can be written (a sweep then fails before running any episode)."""
+
+    def __init__(self, path: str | Path, *, create: bool = True, writable: bool = False) -> None:
         self.path = Path(path)
+        if not create and not self.path.is_file():
+            raise CoordError("no such results database (run coord sweep first)",
+                             file=str(self.path))
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise CoordError(f"cannot create directory: {exc}", file=str(self.path)) from exc
         self._versions_json = json.dumps(package_versions(), sort_keys=True)
         self._git_rev = git_revision()
+        self.owner = f"{socket.gethostname()}:{os.getpid()}:{time.time():.6f}"
         try:
-            self._conn = sqlite3.connect(str(self.path), timeout=60.0)
+            self._conn = sqlite3.connect(str(self.path), timeout=BUSY_TIMEOUT_S)
         except sqlite3.Error as exc:
             raise CoordError(f"cannot open results database: {exc}", file=str(self.path)) from exc
         try:
             self._init_schema()
+            if writable:
+                self.check_writable()
         except sqlite3.DatabaseError as exc:
             self._conn.close()
             raise CoordError(f"not a usable SQLite results database: {exc}",
@@ -148,64 +208,170 @@ class ResultStore:
 
     def _init_schema(self) -> None:
         conn = self._conn
-        conn.execute("PRAGMA journal_mode=WAL")
-        existing = _table_info(conn)
-        if not existing:
-            with conn:
-                conn.execute(SCHEMA)
-            existing = _table_info(conn)
-        if existing != _expected_table_info():
+        self._retry(lambda: conn.execute("PRAGMA journal_mode=WAL"))
+        if not table_info(conn, TABLE):
+            def create() -> None:
+                with conn:
+                    for ddl in (SCHEMA, CLAIMS, INDEX):
+                        conn.execute(ddl)
+            self._retry(create)
+        if is_legacy(conn):
+            raise CoordError("holds episodes in the legacy format (keyed by experiment name); "
+                             f"migrate it first: coord migrate {self.path} EXPERIMENT.toml ...",
+                             file=str(self.path))
+        if [table_info(conn, TABLE), table_info(conn, "claims")] != _expected(SCHEMA, CLAIMS):
             raise CoordError(f"table {TABLE!r} has a different schema than this version of "
                              "coord expects; use a new database file", file=str(self.path))
+
+    def _retry(self, fn: Callable[[], T]) -> T:
+        """Run a write, waiting out a busy database (never a lost result)."""
+        start = time.monotonic()
+        while True:
+            try:
+                return fn()
+            except sqlite3.OperationalError as exc:
+                if not _busy(exc):
+                    raise CoordError(f"cannot write the results database: {exc}",
+                                     file=str(self.path)) from exc
+                if time.monotonic() - start > BUSY_GIVE_UP_S:
+                    raise CoordError(f"the results database stayed locked for "
+                                     f"{BUSY_GIVE_UP_S:g} s", file=str(self.path)) from exc
+                time.sleep(0.1)
+
+    def check_writable(self) -> None:
+        """Write (and roll back) a claim: a read-only database fails here, before any episode."""
+        def probe() -> None:
+            try:
+                self._conn.execute("BEGIN IMMEDIATE")
+                self._conn.execute("INSERT OR REPLACE INTO claims VALUES ('?', '?', '?', 0, 0)")
+            finally:
+                if self._conn.in_transaction:
+                    self._conn.rollback()
+        try:
+            self._retry(probe)
+        except CoordError as err:
+            raise CoordError(f"results database is not writable ({err.problem})",
+                             file=str(self.path)) from None
 
     @property
     def git_rev(self) -> str | None:
         """The code revision recorded with every row (None outside a git checkout)."""
         return self._git_rev
 
-    def done_keys(self, experiment: str) -> set[Key]:
-        """Keys ``(method, params_json, run)`` already stored for ``experiment``."""
-        rows = self._conn.execute(
-            f"SELECT method, params, run FROM {TABLE} WHERE experiment = ?", (experiment,))
-        return {(m, p, int(r)) for m, p, r in rows}
+    def index(self) -> dict[str, set[str]]:
+        """Every stored key and the experiments it is stored for."""
+        out: dict[str, set[str]] = {}
+        for key, exp in self._conn.execute(f"SELECT key, experiment FROM {TABLE}"):
+            out.setdefault(key, set()).add(exp)
+        return out
 
-    def put(self, experiment: str, method: str, params: dict[str, Any], run: int, seed: int,
-            record: dict[str, Any]) -> bool:
-        """Insert one episode and commit; returns False (row unchanged) if the key exists."""
+    def put(self, experiment: str, table_id: str, key: str, method: str,
+            params: dict[str, Any], settings: dict[str, Any], run: int, seed: int,
+            record: dict[str, Any], *, created_at: str | None = None,
+            versions: dict[str, Any] | None = None, git_rev: str | None = None) -> bool:
+        """Insert one episode, drop its claim, commit; False (row unchanged) if it exists."""
+        values = [experiment, key, table_id, method, canonical_params(params),
+                  canonical_params(settings), int(run), int(seed)]
+        if record.get("outcome") is None:
+            raise CoordError("a record needs an outcome", field="record.outcome")
+        values += [_scalar(record.get(c)) for c in COPIED]
+        created = created_at or _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+        vjson = self._versions_json if versions is None else json.dumps(versions, sort_keys=True)
+        values += [record_json(record), vjson, git_rev or self._git_rev, created]
+        sql = (f"INSERT OR IGNORE INTO {TABLE} ({', '.join(COLUMNS)}) "
+               f"VALUES ({', '.join('?' * len(COLUMNS))})")
+
+        def write() -> int:
+            with self._conn:
+                cur = self._conn.execute(sql, values)
+                self._conn.execute("DELETE FROM claims WHERE key = ?", (key,))
+            return cur.rowcount
+        return self._retry(write) == 1
+
+    def link(self, experiment: str, table_id: str, key: str, params: dict[str, Any],
+             run: int) -> bool:
+        """Store an episode already stored for another experiment for `experiment` too."""
+        cols = [c for c in COLUMNS if c not in ("experiment", "table_id", "params", "run")]
+        sql = (f"INSERT OR IGNORE INTO {TABLE} (experiment, table_id, params, run, "
+               f"{', '.join(cols)}) SELECT ?, ?, ?, ?, {', '.join(cols)} FROM {TABLE} "
+               "WHERE key = ? LIMIT 1")
+
+        def write() -> int:
+            with self._conn:
+                return self._conn.execute(
+                    sql, (experiment, table_id, canonical_params(params), int(run), key)).rowcount
+        return self._retry(write) == 1
+
+    def claim(self, key: str, stale_after_s: float) -> bool:
+        """Claim `key` for this store's owner; False if a live sweep holds it. A claim is
+        stale when its process is gone (same host) or older than `stale_after_s`."""
+        host, pid = socket.gethostname(), os.getpid()
+
+        def write() -> bool:
+            with self._conn:
+                row = self._conn.execute("SELECT owner, host, pid, claimed_at FROM claims "
+                                         "WHERE key = ?", (key,)).fetchone()
+                if row is not None and row[0] != self.owner and not self._stale(row,
+                                                                                 stale_after_s):
+                    return False
+                self._conn.execute("INSERT OR REPLACE INTO claims VALUES (?, ?, ?, ?, ?)",
+                                   (key, self.owner, host, pid, time.time()))
+                return True
+        return self._retry(write)
+
+    @staticmethod
+    def _stale(row: tuple[Any, ...], stale_after_s: float) -> bool:
+        _, host, pid, at = row
+        if time.time() - at > stale_after_s:
+            return True
+        if host != socket.gethostname():
+            return False
         try:
-            record_json = json.dumps(record, sort_keys=True, default=_json_default)
-        except (TypeError, ValueError) as exc:
-            raise CoordError(f"record is not JSON serializable: {exc}", field="record") from exc
-        values = [experiment, method, canonical_params(params), int(run), int(seed)]
-        values += [_scalar(record.get(c)) for c in _COPIED]
-        created = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-        values += [record_json, self._versions_json, self._git_rev, created]
-        cols = ("experiment", "method", "params", "run", "seed", *_COPIED, "record", "versions",
-                "git_rev", "created_at")
-        sql = (f"INSERT OR IGNORE INTO {TABLE} ({', '.join(cols)}) "
-               f"VALUES ({', '.join('?' * len(cols))})")
-        with self._conn:
-            cur = self._conn.execute(sql, values)
-        return cur.rowcount == 1
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            return True
+        except PermissionError:
+            return False
+        return False
 
-    def records(self, experiment: str | None = None, method: str | None = None
-                ) -> list[dict[str, Any]]:
-        """Rows as dicts (``params``, ``record``, ``versions`` decoded), in key order."""
+    def release_claims(self) -> None:
+        """Drop this owner's claims (episodes it did not finish)."""
+        def write() -> None:
+            with self._conn:
+                self._conn.execute("DELETE FROM claims WHERE owner = ?", (self.owner,))
+        try:
+            self._retry(write)
+        except CoordError:
+            pass  # stale claims are taken over by the next sweep
+
+    def delete(self, experiment: str, keys: Iterable[str]) -> int:
+        """Delete the rows of these keys for `experiment` (to run them again)."""
+        keys = list(keys)
+
+        def write() -> int:
+            with self._conn:
+                return sum(self._conn.execute(f"DELETE FROM {TABLE} WHERE experiment = ? AND "
+                                              "key = ?", (experiment, k)).rowcount for k in keys)
+        return self._retry(write)
+
+    def records(self, experiment: str | None = None, method: str | None = None, *,
+                table: str | None = None) -> list[dict[str, Any]]:
+        """Rows as dicts (JSON columns decoded), ordered by experiment, method, params, run."""
         where, args = [], []
-        for col, val in (("experiment", experiment), ("method", method)):
+        for col, val in (("experiment", experiment), ("method", method), ("table_id", table)):
             if val is not None:
                 where.append(f"{col} = ?")
                 args.append(val)
         sql = f"SELECT * FROM {TABLE}"
         if where:
             sql += " WHERE " + " AND ".join(where)
-        sql += " ORDER BY experiment, method, params, run"
+        sql += " ORDER BY experiment, method, params, run, key"
         cur = self._conn.execute(sql, args)
         names = [d[0] for d in cur.description]
         out = []
         for row in cur.fetchall():
             item = dict(zip(names, row))
-            for col in _JSON_COLS:
+            for col in JSON_COLS:
                 if item[col] is not None:
                     item[col] = json.loads(item[col])
             out.append(item)
@@ -215,6 +381,15 @@ class ResultStore:
         """Names of the experiments with at least one stored episode, sorted."""
         rows = self._conn.execute(f"SELECT DISTINCT experiment FROM {TABLE} ORDER BY experiment")
         return [r[0] for r in rows]
+
+    def tables(self) -> list[str]:
+        """The paper tables with at least one stored episode, sorted."""
+        rows = self._conn.execute(f"SELECT DISTINCT table_id FROM {TABLE} ORDER BY table_id")
+        return [r[0] for r in rows]
+
+    def checkpoint(self) -> None:
+        """Fold the write-ahead log into the database file (before copying or renaming it)."""
+        self._retry(lambda: self._conn.execute("PRAGMA wal_checkpoint(TRUNCATE)").fetchall())
 
     def close(self) -> None:
         """Close the connection (idempotent)."""

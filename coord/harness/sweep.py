@@ -1,10 +1,15 @@
-"""Monte-Carlo sweeps: experiment files, seeded episodes, executors and resumable storage.
+"""Monte-Carlo sweeps: experiment files, seeded episodes, content-keyed resumable storage.
 
 An experiment file names a scenario file, the methods, a grid of scenario keys, the number of
-runs and a base seed. Run r of every (method, grid point) gets the same integer seed, drawn
-from `SeedSequence(seed, spawn_key=(r,))`, so methods meet the same initial conditions (common
-random numbers, a paired comparison). Each finished episode is committed to the store at once;
-a sweep skips the keys already stored, so a killed sweep resumes with nothing lost or doubled.
+runs and a base seed; `name` is its identity and `table` the paper table it is compared with.
+Run r of every (method, grid point) gets the same integer seed, drawn from
+`SeedSequence(seed, spawn_key=(r,))`, so methods meet the same initial conditions (common
+random numbers, a paired comparison). Every job is resolved (`episodes.Resolver`) and keyed by
+its content; a sweep runs only the keys not yet stored (an episode stored for another
+experiment is linked, not run again), claims each before running it, and commits each result
+as it arrives, so a killed sweep resumes with nothing lost or doubled and a changed file means
+new episodes. Failed and timed-out episodes are stored with their error and not retried unless
+asked (`retry_failed`).
 """
 
 from __future__ import annotations
@@ -12,7 +17,6 @@ from __future__ import annotations
 import itertools
 import sys
 from collections.abc import Iterator
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -23,16 +27,20 @@ from tqdm import tqdm
 from coord import config
 from coord.controllers import base as controllers
 from coord.errors import CoordError
+from coord.harness import executors as execs
+from coord.harness.episodes import Job, Resolver, Task
 from coord.harness.store import ResultStore, canonical_params
 from coord.sim import scenarios
-from coord.sim.loop import run_episode
+
+MAX_RUNS = 100_000
+NO_RESULT = (execs.FAILED, execs.TIMEOUT)
 
 
 @dataclass(frozen=True)
 class Experiment:
     """A parsed experiment file (paths resolved relative to it)."""
 
-    name: str                          # store key; a paper table id ("table1") gets its numbers
+    name: str                          # the experiment's identity (unique per file)
     scenario: str                      # scenario file, relative to the experiment file
     methods: tuple[str, ...]
     runs: int
@@ -40,6 +48,12 @@ class Experiment:
     grid: dict[str, list[Any]] = field(default_factory=dict)      # scenario key -> values
     method_params: dict[str, dict[str, Any]] = field(default_factory=dict)  # method -> config
     description: str = ""
+    table: str = ""                    # the paper table ("table1") it is compared with;
+    # empty: the name is the table (files that predate the key)
+
+    @property
+    def table_id(self) -> str:
+        return self.table or self.name
 
     def check(self) -> Iterator[tuple[str, str]]:
         if self.runs < 1:
@@ -48,28 +62,19 @@ class Experiment:
             yield "seed", f"must be a non-negative integer, got {self.seed}"
         if not self.methods:
             yield "methods", "name at least one method"
+        dup = sorted({m for m in self.methods if self.methods.count(m) > 1})
+        if dup:
+            yield "methods", f"lists {', '.join(dup)} more than once"
+        if self.runs > MAX_RUNS:
+            yield "runs", f"at most {MAX_RUNS}, got {self.runs}"
         for key, values in self.grid.items():
             if not isinstance(values, list) or not values:
                 yield f"grid.{key}", "must be a non-empty list of values"
+            elif len({canonical_params({"v": v}) for v in values}) < len(values):
+                yield f"grid.{key}", f"lists a value more than once: {values}"
         for method in self.method_params:
             if method not in self.methods:
                 yield f"method_params.{method}", f"{method!r} is not in methods"
-
-
-@dataclass(frozen=True)
-class Job:
-    """One episode to run: everything a worker process needs, and the store key."""
-
-    scenario_path: str
-    overrides: dict[str, Any]
-    method: str
-    method_params: dict[str, Any]
-    run: int
-    seed: int
-
-    @property
-    def params(self) -> dict[str, Any]:
-        return {**self.overrides, **{f"{self.method}.{k}": v for k, v in self.method_params.items()}}
 
 
 def load_experiment(path: str | Path) -> tuple[Experiment, Path]:
@@ -101,49 +106,81 @@ def run_seed(base_seed: int, run: int) -> int:
 
 def jobs(exp: Experiment, scenario_path: Path, runs: int | None = None) -> list[Job]:
     n = exp.runs if runs is None else runs
-    return [Job(str(scenario_path), point, method, exp.method_params.get(method, {}), r,
-                run_seed(exp.seed, r))
+    return [Job(exp.name, exp.table_id, str(scenario_path), point, method,
+                exp.method_params.get(method, {}), r, run_seed(exp.seed, r))
             for method in exp.methods for point in grid_points(exp) for r in range(n)]
 
 
-def execute(job: Job) -> dict[str, Any]:
-    """Run one job (in this process or a worker)."""
-    scenario = scenarios.load(job.scenario_path, job.overrides)
-    return run_episode(scenario, job.method, job.seed, job.method_params).record
+@dataclass
+class SweepResult:
+    """What one sweep of one experiment did."""
+
+    stored: int = 0             # episodes found stored for this experiment
+    run: int = 0                # episodes run now
+    linked: int = 0             # stored for another experiment, now for this one too
+    elsewhere: int = 0          # claimed by another live sweep (left to it)
+    failures: list[str] = field(default_factory=list)  # failed or timed-out episodes now
+
+    def summary(self) -> str:
+        text = f"{self.run} episodes run, {self.stored} already stored"
+        if self.linked:
+            text += f", {self.linked} taken from other experiments"
+        if self.elsewhere:
+            text += f", {self.elsewhere} left to another sweep running them"
+        if self.failures:
+            text += f", {len(self.failures)} failed or timed out"
+        return text
 
 
-def sweep(path: str | Path, store: ResultStore, *, runs: int | None = None, jobs_n: int = 1,
-          progress: bool = True) -> tuple[int, int, list[str]]:
-    """Run every job of the experiment not yet in `store`; returns (done before, run now,
-    errors). An episode that raises is reported, not stored, and retried by the next sweep."""
+def sweep(path: str | Path, store: ResultStore, *, runs: int | None = None,
+          executor: execs.Executor | None = None, progress: bool = True,
+          retry_failed: bool = False, timeout: float | None = execs.DEFAULT_TIMEOUT_S
+          ) -> SweepResult:
+    """Run every episode of the experiment whose key is not stored for it (module docstring)."""
     exp, scenario_path = load_experiment(path)
-    todo_all = jobs(exp, scenario_path, runs)
-    done = store.done_keys(exp.name)
-    todo = [j for j in todo_all if (j.method, canonical_params(j.params), j.run) not in done]
-    errors: list[str] = []
+    executor = executor or execs.SerialExecutor(timeout=timeout)
+    resolver = Resolver()
+    pairs = [(job, resolver.resolve(job)) for job in jobs(exp, scenario_path, runs)]
+    if retry_failed:
+        mine = {r["key"] for r in store.records(exp.name) if r["outcome"] in NO_RESULT}
+        store.delete(exp.name, mine)
+    index = store.index()
+    result = SweepResult()
+    todo: dict[str, tuple[Job, Task]] = {}
+    for job, task in pairs:
+        where = index.get(task.key, set())
+        if exp.name in where:
+            result.stored += 1
+        elif where:
+            result.linked += store.link(exp.name, exp.table_id, task.key, job.params, job.run)
+        else:
+            todo.setdefault(task.key, (job, task))
+    if todo and getattr(executor, "warm", False):
+        execs.warm_up([t for _, t in todo.values()])
+    stale_after = 2 * (timeout or execs.DEFAULT_TIMEOUT_S) + 600.0
+
+    def claimed() -> Iterator[Task]:
+        for key, (_, task) in todo.items():
+            if store.claim(key, stale_after):
+                yield task
+            else:
+                result.elsewhere += 1
+
     bar = tqdm(total=len(todo), desc=exp.name, disable=not progress or not todo,
                file=sys.stderr, unit="ep")
+    try:
+        for task, record in executor.run(claimed()):
+            job = todo[task.key][0]
+            store.put(exp.name, exp.table_id, task.key, job.method, job.params, task.settings,
+                      job.run, job.seed, record)
+            result.run += 1
+            if record.get("outcome") in NO_RESULT:
+                result.failures.append(f"{exp.name}: {job.method} {job.params} run {job.run}: "
+                                       f"{record['outcome']}: {record.get('error')}")
+            bar.update(1)
+    finally:
+        bar.close()
+        store.release_claims()
+    return result
 
-    def finish(job: Job, record: dict[str, Any] | None, exc: BaseException | None) -> None:
-        if exc is not None:
-            errors.append(f"{job.method} {job.params} run {job.run}: {type(exc).__name__}: {exc}")
-        else:
-            store.put(exp.name, job.method, job.params, job.run, job.seed, record)
-        bar.update(1)
 
-    if jobs_n <= 1:
-        for job in todo:
-            try:
-                finish(job, execute(job), None)
-            except (KeyboardInterrupt, SystemExit):
-                raise
-            except Exception as exc:  # noqa: BLE001 - one broken episode must not end the sweep
-                finish(job, None, exc)
-    else:
-        with ProcessPoolExecutor(max_workers=jobs_n) as pool:
-            futures = {pool.submit(execute, job): job for job in todo}
-            for fut in as_completed(futures):
-                exc = fut.exception()
-                finish(futures[fut], None if exc else fut.result(), exc)
-    bar.close()
-    return len(todo_all) - len(todo), len(todo), errors
