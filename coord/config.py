@@ -36,6 +36,11 @@ def read_toml(path: str | Path) -> dict:
         raise CoordError("is a directory, not a TOML file", file=str(path)) from None
     except tomllib.TOMLDecodeError as exc:
         raise CoordError(f"malformed TOML ({exc})", file=str(path)) from None
+    except UnicodeDecodeError as exc:
+        raise CoordError(f"not UTF-8 text (byte {exc.start}); TOML files are UTF-8",
+                         file=str(path)) from None
+    except OSError as exc:
+        raise CoordError(f"cannot read: {exc.strerror or exc}", file=str(path)) from None
 
 
 def parse_value(text: str) -> Any:
@@ -158,8 +163,13 @@ def build(cls: type[T], data: dict[str, Any], *, file: str | None = None,
         obj = cls(**values)
     check = getattr(obj, "check", None)
     if check is not None:
-        for name, problem in check():
-            raise CoordError(problem, file=file, field=name)
+        try:
+            for name, problem in check():
+                raise CoordError(problem, file=file, field=name)
+        except CoordError as err:  # raised inside a check (e.g. a polygon): name the file
+            if err.file is None and file is not None:
+                raise CoordError(err.problem, file=file, field=err.field) from None
+            raise
     return obj
 
 

@@ -87,20 +87,30 @@ def run_task(task: Task, timeout: float | None) -> dict[str, Any]:
         return failure(FAILED, f"{type(exc).__name__}: {exc}{where}")
 
 
-def warm_up(tasks: list[Task]) -> None:
-    """Run one step of each method's first episode here, so numba caches are compiled (and
-    written) before workers start; errors are left for the real episodes to record."""
+def _warm_one(task: Task) -> None:
+    try:
+        short = dataclasses.replace(task.scenario, t_max=task.scenario.dt)
+        run_episode(short, task.method, task.seed, task.method_params)
+    except Exception:  # noqa: BLE001,S110 - the sweep records it properly
+        pass
+
+
+def warm_up(tasks: list[Task], timeout: float | None = DEFAULT_TIMEOUT_S) -> None:
+    """Run one step of each method's first episode in a child process (killed after
+    `timeout`), so numba's on-disk caches are written before workers compile at once."""
+    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
     seen: set[tuple[str, str]] = set()
     for task in tasks:
         family = getattr(task.scenario, "family", "")
         if (task.method, family) in seen:
             continue
         seen.add((task.method, family))
-        try:
-            short = dataclasses.replace(task.scenario, t_max=task.scenario.dt)
-            run_episode(short, task.method, task.seed, task.method_params)
-        except Exception:  # noqa: BLE001,S110 - the sweep records it properly
-            pass
+        child = ctx.Process(target=_warm_one, args=(task,), daemon=True)
+        child.start()
+        child.join(timeout)
+        if child.is_alive():
+            child.kill()
+            child.join()
 
 
 class Executor(Protocol):

@@ -302,21 +302,31 @@ class ResultStore:
                     sql, (experiment, table_id, canonical_params(params), int(run), key)).rowcount
         return self._retry(write) == 1
 
-    def claim(self, key: str, stale_after_s: float) -> bool:
-        """Claim `key` for this store's owner; False if a live sweep holds it. A claim is
-        stale when its process is gone (same host) or older than `stale_after_s`."""
+    def claim(self, key: str, stale_after_s: float) -> str:
+        """Claim `key` for this store's owner: "claimed"; "stored" if a row with this key
+        exists by now; "elsewhere" if a live sweep holds it. A claim is stale when its process
+        is gone (same host) or older than `stale_after_s`."""
         host, pid = socket.gethostname(), os.getpid()
 
-        def write() -> bool:
-            with self._conn:
-                row = self._conn.execute("SELECT owner, host, pid, claimed_at FROM claims "
-                                         "WHERE key = ?", (key,)).fetchone()
+        def write() -> str:
+            conn = self._conn
+            conn.execute("BEGIN IMMEDIATE")  # check and claim in one write transaction
+            try:
+                if conn.execute(f"SELECT 1 FROM {TABLE} WHERE key = ? LIMIT 1",
+                                (key,)).fetchone():
+                    return "stored"
+                row = conn.execute("SELECT owner, host, pid, claimed_at FROM claims "
+                                   "WHERE key = ?", (key,)).fetchone()
                 if row is not None and row[0] != self.owner and not self._stale(row,
-                                                                                 stale_after_s):
-                    return False
-                self._conn.execute("INSERT OR REPLACE INTO claims VALUES (?, ?, ?, ?, ?)",
-                                   (key, self.owner, host, pid, time.time()))
-                return True
+                                                                                stale_after_s):
+                    return "elsewhere"
+                conn.execute("INSERT OR REPLACE INTO claims VALUES (?, ?, ?, ?, ?)",
+                             (key, self.owner, host, pid, time.time()))
+                conn.commit()
+                return "claimed"
+            finally:
+                if conn.in_transaction:
+                    conn.rollback()
         return self._retry(write)
 
     @staticmethod

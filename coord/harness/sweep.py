@@ -89,8 +89,13 @@ def load_experiment(path: str | Path) -> tuple[Experiment, Path]:
             raise CoordError(err.problem, file=str(path),
                              field=f"methods: {err.field}" if err.field else "methods") from None
     for point in grid_points(exp):
-        # every grid point must be a valid scenario
-        scenarios.load(scenario_path, point, overrides_from=f"{path} [grid]")
+        # every grid point must be a valid scenario, and its world buildable
+        sc = scenarios.load(scenario_path, point, overrides_from=f"{path} [grid]")
+        try:
+            scenarios.build(sc, np.random.default_rng(0))
+        except CoordError as err:
+            raise CoordError(err.problem, file=f"{path} [grid] {point}" if point else
+                             str(scenario_path), field=err.field) from None
     return exp, scenario_path
 
 
@@ -156,13 +161,16 @@ def sweep(path: str | Path, store: ResultStore, *, runs: int | None = None,
         else:
             todo.setdefault(task.key, (job, task))
     if todo and getattr(executor, "warm", False):
-        execs.warm_up([t for _, t in todo.values()])
+        execs.warm_up([t for _, t in todo.values()], timeout)
     stale_after = 2 * (timeout or execs.DEFAULT_TIMEOUT_S) + 600.0
 
     def claimed() -> Iterator[Task]:
-        for key, (_, task) in todo.items():
-            if store.claim(key, stale_after):
+        for key, (job, task) in todo.items():
+            state = store.claim(key, stale_after)
+            if state == "claimed":
                 yield task
+            elif state == "stored":  # by another sweep, since this one started
+                result.linked += store.link(exp.name, exp.table_id, key, job.params, job.run)
             else:
                 result.elsewhere += 1
 

@@ -132,6 +132,9 @@ def rectangle(width: float, height: float) -> Polygon:
     return Polygon(np.array([[-w, -h], [w, -h], [w, h], [-w, h]]))
 
 
+MAX_EDGE_POINTS = 1000  # control points per edge
+
+
 def control_points(polygon: Polygon, edge_points: str | float = "none") -> np.ndarray:
     """Body-frame control points: every vertex, plus edge points.
 
@@ -146,7 +149,11 @@ def control_points(polygon: Polygon, edge_points: str | float = "none") -> np.nd
         if not edge_points > 0:
             raise CoordError(f"edge point spacing must be positive, got {edge_points}")
         for p, q in zip(a, b):
-            k = int(np.floor(np.hypot(*(q - p)) / edge_points))
+            k = np.floor(np.hypot(*(q - p)) / edge_points)
+            if not k <= MAX_EDGE_POINTS:
+                raise CoordError(f"spacing {edge_points} m puts {k:.3g} points on an edge; "
+                                 f"at most {MAX_EDGE_POINTS}", field="edge_points")
+            k = int(k)
             if k >= 2:
                 t = np.arange(1, k)[:, None] / k
                 pts.append(p + t * (q - p))

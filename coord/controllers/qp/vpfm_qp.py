@@ -75,6 +75,9 @@ class VPFMQPConfig(VPFMConfig):
                              f"(available: {', '.join(solvers.available())})")
         if self.cone == "soc" and self.solver not in CONE_BACKENDS:
             yield "cone", f"{self.solver} has no cones (use cone = 'kgon' or 'auto')"
+        if self.solver == "lstsq" and (self.speed_limit or self.omega_limit or self.safety):
+            yield "solver", ("lstsq solves unconstrained problems only: turn off speed_limit, "
+                             "omega_limit and safety, or choose a back-end with constraints")
         if self.kgon_sides < 3:
             yield "kgon_sides", f"must be at least 3, got {self.kgon_sides}"
         if not 0 < self.alpha <= 1:

@@ -9,7 +9,7 @@ from typing import Literal
 import numpy as np
 
 from coord.sim.geometry import Polygon, regular_polygon
-from coord.sim.scenarios.common import Common, family, make_world, overlapping, positive
+from coord.sim.scenarios.common import MAX_ROBOTS, Common, family, make_world, overlapping, positive
 from coord.sim.world import World
 
 
@@ -29,8 +29,9 @@ class Antipodal(Common):
     def check(self) -> Iterator[tuple[str, str]]:
         yield from super().check()
         yield from positive(self, "radius", "circle_radius")
-        if self.n_robots < 1:
-            yield "n_robots", f"must be at least 1, got {self.n_robots}"
+        if not 1 <= self.n_robots <= MAX_ROBOTS:
+            yield "n_robots", f"must be between 1 and {MAX_ROBOTS}, got {self.n_robots}"
+            return
         if not self.sides or min(self.sides) < 3:
             yield "sides", f"every polygon needs at least 3 sides, got {list(self.sides)}"
         if min(self.area) <= 0:

@@ -16,6 +16,8 @@ from coord.sim.geometry import Polygon
 from coord.sim.world import World
 
 FAMILIES: dict[str, type[Common]] = {}
+MAX_STEPS = 1_000_000   # t_max / dt: a longer episode is a mistake, not an experiment
+MAX_ROBOTS = 2000       # robots per scenario (the proximity rows grow with their square)
 F = TypeVar("F", bound=type)
 
 
@@ -60,6 +62,9 @@ class Common:
                 yield name, f"must be positive or \"none\", got {getattr(self, name)}"
         if self.dt > self.t_max:
             yield "dt", f"larger than t_max ({self.dt} > {self.t_max})"
+        elif self.dt > 0 and self.t_max > 0 and not self.t_max / self.dt <= MAX_STEPS:
+            yield "t_max", (f"t_max / dt = {self.t_max / self.dt:.3g} steps; at most "
+                            f"{MAX_STEPS} (raise dt or lower t_max)")
         if isinstance(self.edge_points, str) and self.edge_points not in ("none", "midpoints"):
             yield "edge_points", f"must be 'none', 'midpoints' or a spacing, got {self.edge_points!r}"
         if isinstance(self.edge_points, float) and not self.edge_points > 0:

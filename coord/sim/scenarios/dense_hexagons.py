@@ -9,7 +9,7 @@ from typing import Literal
 import numpy as np
 
 from coord.sim.geometry import Polygon, regular_polygon
-from coord.sim.scenarios.common import Common, family, grid_cells, make_world, overlapping, positive
+from coord.sim.scenarios.common import MAX_ROBOTS, Common, family, grid_cells, make_world, overlapping, positive
 from coord.sim.world import World
 
 
@@ -37,8 +37,9 @@ class DenseHexagons(Common):
     def check(self) -> Iterator[tuple[str, str]]:
         yield from super().check()
         yield from positive(self, "radius", "spacing", "cell", "v_max")
-        if self.n_robots < 1:
-            yield "n_robots", f"must be at least 1, got {self.n_robots}"
+        if not 1 <= self.n_robots <= MAX_ROBOTS:
+            yield "n_robots", f"must be between 1 and {MAX_ROBOTS}, got {self.n_robots}"
+            return
         if self.grid < 1 or self.grid**2 < self.n_robots:
             yield "grid", f"{self.grid} x {self.grid} cells cannot hold {self.n_robots} robots"
         elif self.radius > 0 and self.n_robots >= 1 and self.cell > 0 and self.spacing > 0:
