@@ -155,6 +155,25 @@ def _bad_file(tmp: Path) -> str:
     return str(path)
 
 
+def _latin1_file(tmp: Path) -> str:
+    path = tmp / "latin1.toml"
+    path.write_bytes(Path(ANTIPODAL).read_bytes() + "# caf\u00e9\n".encode("latin-1"))
+    return str(path)
+
+
+def _a_file(tmp: Path) -> str:
+    path = tmp / "notes.txt"
+    path.write_text("a file, not a directory\n")
+    return str(path)
+
+
+def _one_row_db(tmp: Path) -> str:
+    path = tmp / "one.db"
+    with ResultStore(path) as store:
+        store.put("t", "t", "k", "vpfm", {}, {}, 0, 1, {"outcome": "deadlock"})
+    return str(path)
+
+
 def _exp(body: str, *extra: str):
     """A sweep of an experiment file with `body`, into a db in the test's tmp dir."""
     def argv(tmp: Path) -> list[str]:
@@ -194,6 +213,22 @@ ERROR_CASES = {
     "sweep --jobs 0": _exp(GOOD_EXP, "--jobs", "0"),
     "table unknown experiment on empty db":
         lambda t: ["table", "--db", str(t / "res.db"), "--experiment", "nope"],
+    "non-UTF-8 file": lambda t: ["run", _latin1_file(t), "--method", "vpfm", "--seed", "1"],
+    "huge t_max": lambda t: _run("--set", "t_max=1e308"),
+    "tiny dt": lambda t: _run("--set", "dt=1e-300"),
+    "huge n_robots": lambda t: _run("--set", "n_robots=100000000"),
+    "tiny edge point spacing": lambda t: _run("--set", "edge_points=1e-9"),
+    "lstsq with constraints": lambda t: ["run", ANTIPODAL, "--method", "vpfm_qp", "--seed", "1",
+                                         "--set", "solver=lstsq"],
+    "sweep duplicate methods": _exp(GOOD_EXP.replace('["vpfm"]', '["vpfm", "vpfm"]')),
+    "sweep duplicate grid values": _exp(GOOD_EXP.replace("t_max = [1.0]", "t_max = [1.0, 1.0]")),
+    "sweep tiny edge point spacing in the grid": _exp(GOOD_EXP + "edge_points = [1e-9]\n"),
+    "sweep bad --episode-timeout": _exp(GOOD_EXP, "--episode-timeout", "0"),
+    "sweep --address without ray": _exp(GOOD_EXP, "--address", "127.0.0.1:6379"),
+    "bench --steps 0": lambda t: ["bench", "--steps", "0"],
+    "table --out an existing file": lambda t: ["table", "--db", _one_row_db(t), "--out",
+                                               _a_file(t)],
+    "table on a missing db": lambda t: ["table", "--db", str(t / "typo" / "x.db")],
 }
 
 
@@ -217,7 +252,12 @@ def test_error_messages_say_what_is_wrong(tmp_path: Path, capsys) -> None:
               "bad --set type": "radius", "missing file": "none.toml",
               "malformed file": "bad.toml", "sweep runs 0": "runs",
               "sweep bad grid value": "radius", "impossible --set": "radius",
-              "table unknown experiment on empty db": "nope"}
+              "table unknown experiment on empty db": "no such results database",
+              "non-UTF-8 file": "UTF-8", "huge t_max": "t_max", "tiny dt": "t_max",
+              "huge n_robots": "n_robots", "tiny edge point spacing": "edge_points",
+              "lstsq with constraints": "solver", "sweep duplicate methods": "vpfm",
+              "sweep tiny edge point spacing in the grid": "edge_points",
+              "table --out an existing file": "notes.txt", "bench --steps 0": "steps"}
     for case, word in expect.items():
         _, _, err = call(ERROR_CASES[case](tmp_path), capsys)
         assert word in err, (case, err)
