@@ -50,7 +50,7 @@ class RayExecutor:
         if ray.is_initialized():
             return False
         try:
-            ray.init(address=self.address, num_cpus=self.num_cpus, log_to_driver=False,
+            ray.init(address=self.address or "local", num_cpus=self.num_cpus, log_to_driver=False,
                      runtime_env={"env_vars": ENV}, include_dashboard=False)
         except (ConnectionError, ValueError, RuntimeError) as exc:
             raise CoordError(f"cannot start or reach Ray: {exc}".splitlines()[0],
