@@ -2,7 +2,8 @@
 
 An episode's `key` is its content key (`episodes.episode_key`: resolved settings, seed, record
 format). A row also holds the experiment's name, the paper table it belongs to (`table_id`),
-the experiment's overrides (`params`), the resolved settings as JSON, the run index and seed,
+the experiment's overrides (`params`), the resolved settings (JSON, stored once per distinct
+value in `settings` and referenced by its hash), the run index and seed,
 the record (outcome "failed" or "timeout" with an `error` when the episode gave no result),
 package versions and the git revision. The same episode in two experiments is two rows with
 one key (run once, stored for both). Only the driver of a sweep writes; writes wait for a busy
@@ -16,6 +17,7 @@ command that migrates it (`coord migrate`).
 from __future__ import annotations
 
 import datetime as _dt
+import hashlib
 import importlib.metadata
 import json
 import os
@@ -67,6 +69,10 @@ CLAIMS = """CREATE TABLE IF NOT EXISTS claims (
     pid INTEGER NOT NULL,
     claimed_at REAL NOT NULL
 )"""
+SETTINGS = """CREATE TABLE IF NOT EXISTS settings (
+    id TEXT PRIMARY KEY,
+    json TEXT NOT NULL
+)"""
 INDEX = f"CREATE INDEX IF NOT EXISTS {TABLE}_by_key ON {TABLE} (key)"
 LEGACY_SCHEMA = f"""CREATE TABLE {TABLE} (
     experiment TEXT NOT NULL, method TEXT NOT NULL, params TEXT NOT NULL, run INTEGER NOT NULL,
@@ -77,7 +83,7 @@ COPIED = ("outcome", "robot_convergence", "t_conv_s", "dist_ratio", "tpi_s", "st
           "min_clearance_m", "error")
 COLUMNS = ("experiment", "key", "table_id", "method", "params", "settings", "run", "seed",
            *COPIED, "record", "versions", "git_rev", "created_at")
-JSON_COLS = ("params", "settings", "record", "versions")
+JSON_COLS = ("params", "settings", "record", "versions")  # settings: via the settings table
 BUSY_TIMEOUT_S = 60.0     # one attempt's wait for a lock held by another process
 BUSY_GIVE_UP_S = 3600.0   # then the write is retried until this much time has passed
 _PACKAGES = ("numpy", "scipy", "shapely", "python-fcl", "coord")
@@ -157,7 +163,7 @@ def _expected(*ddl: str) -> list[list[tuple[Any, ...]]]:
     try:
         for d in ddl:
             mem.execute(d)
-        return [table_info(mem, name) for name in (TABLE, "claims")][:len(ddl)]
+        return [table_info(mem, name) for name in (TABLE, "claims", "settings")][:len(ddl)]
     finally:
         mem.close()
 
@@ -212,14 +218,15 @@ class ResultStore:
         if not table_info(conn, TABLE):
             def create() -> None:
                 with conn:
-                    for ddl in (SCHEMA, CLAIMS, INDEX):
+                    for ddl in (SCHEMA, CLAIMS, SETTINGS, INDEX):
                         conn.execute(ddl)
             self._retry(create)
         if is_legacy(conn):
             raise CoordError("holds episodes in the legacy format (keyed by experiment name); "
                              f"migrate it first: coord migrate {self.path} EXPERIMENT.toml ...",
                              file=str(self.path))
-        if [table_info(conn, TABLE), table_info(conn, "claims")] != _expected(SCHEMA, CLAIMS):
+        if ([table_info(conn, t) for t in (TABLE, "claims", "settings")]
+                != _expected(SCHEMA, CLAIMS, SETTINGS)):
             raise CoordError(f"table {TABLE!r} has a different schema than this version of "
                              "coord expects; use a new database file", file=str(self.path))
 
@@ -270,8 +277,10 @@ class ResultStore:
             record: dict[str, Any], *, created_at: str | None = None,
             versions: dict[str, Any] | None = None, git_rev: str | None = None) -> bool:
         """Insert one episode, drop its claim, commit; False (row unchanged) if it exists."""
-        values = [experiment, key, table_id, method, canonical_params(params),
-                  canonical_params(settings), int(run), int(seed)]
+        settings_json = canonical_params(settings)
+        settings_id = hashlib.sha256(settings_json.encode()).hexdigest()[:32]
+        values = [experiment, key, table_id, method, canonical_params(params), settings_id,
+                  int(run), int(seed)]
         if record.get("outcome") is None:
             raise CoordError("a record needs an outcome", field="record.outcome")
         values += [_scalar(record.get(c)) for c in COPIED]
@@ -283,6 +292,8 @@ class ResultStore:
 
         def write() -> int:
             with self._conn:
+                self._conn.execute("INSERT OR IGNORE INTO settings VALUES (?, ?)",
+                                   (settings_id, settings_json))
                 cur = self._conn.execute(sql, values)
                 self._conn.execute("DELETE FROM claims WHERE key = ?", (key,))
             return cur.rowcount
@@ -372,10 +383,11 @@ class ResultStore:
             if val is not None:
                 where.append(f"{col} = ?")
                 args.append(val)
-        sql = f"SELECT * FROM {TABLE}"
+        cols = ", ".join(f"e.{c}" if c != "settings" else "s.json AS settings" for c in COLUMNS)
+        sql = f"SELECT {cols} FROM {TABLE} e JOIN settings s ON s.id = e.settings"
         if where:
-            sql += " WHERE " + " AND ".join(where)
-        sql += " ORDER BY experiment, method, params, run, key"
+            sql += " WHERE " + " AND ".join(f"e.{w}" for w in where)
+        sql += " ORDER BY e.experiment, e.method, e.params, e.run, e.key"
         cur = self._conn.execute(sql, args)
         names = [d[0] for d in cur.description]
         out = []
