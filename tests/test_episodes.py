@@ -21,8 +21,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def job(**kw) -> Job:
-    base = dict(experiment="e", table="t", scenario_path=str(ANTIPODAL), overrides={"t_max": 2.0},
-                method="vpfm", method_params={}, run=0, seed=7)
+    base = {"experiment": "e", "table": "t", "scenario_path": str(ANTIPODAL),
+            "overrides": {"t_max": 2.0}, "method": "vpfm", "method_params": {}, "run": 0,
+            "seed": 7}
     return Job(**{**base, **kw})
 
 

@@ -132,13 +132,15 @@ def test_stored_records_reproduce_with_the_stored_seed(tmp_path: Path, capsys) -
             {k: v for k, v in r["record"].items() if k not in TIMING}
 
 
-def test_killed_sweep_resumes_without_loss_or_duplicates(tmp_path: Path, capsys) -> None:
+@pytest.mark.parametrize("jobs", ["1", "2"])  # the serial and the process executor
+def test_killed_sweep_resumes_without_loss_or_duplicates(tmp_path: Path, capsys,
+                                                         jobs: str) -> None:
     runs = 30
     exp = write_experiment(tmp_path, name="killme", runs=runs, t_max="[6.0]")
     db = tmp_path / "kill.db"
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
     proc = subprocess.Popen([sys.executable, "-m", "coord.cli", "sweep", exp, "--db", str(db),
-                             "--jobs", "1", "--no-table"], cwd=tmp_path, env=env,
+                             "--jobs", jobs, "--no-table"], cwd=tmp_path, env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     stored = 0
     try:

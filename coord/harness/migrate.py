@@ -93,7 +93,7 @@ def migrate(source: str | Path, experiment_files: list[str], into: str | Path | 
     """Migrate `source` into `into` (None: in place); see the module docstring."""
     source = Path(source)
     experiments = [load_experiment(p) for p in experiment_files]
-    rows, legacy = _source_rows(source)
+    rows, _legacy = _source_rows(source)
     claims = _claims(experiments)
     resolver = Resolver()
     report = Report()

@@ -1,7 +1,8 @@
 """Markdown tables in the paper's layout (ours next to the paper's numbers) and tidy CSV.
 
 A *group* is ``{"method": str, "params": dict, "agg": aggregate(...)}``, optionally with
-``"versions"`` (list of version dicts) and ``"git_revs"`` (list of str) for the footer;
+``"settings"`` (the resolved settings it stands for), ``"records"`` (its scored episode
+records), ``"versions"`` (list of version dicts) and ``"git_revs"`` (list of str) for the footer;
 ``group_records`` builds groups from ``ResultStore.records()`` rows.
 """
 
@@ -130,7 +131,7 @@ def group_records(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         for outcome in ("failed", "timeout"):
             agg[f"n_{outcome}"] = sum(1 for it in items if it["record"].get("outcome") == outcome)
         groups.append({"method": method, "params": dict(items[0]["params"]),
-                       "settings": items[0].get("settings"), "agg": agg,
+                       "settings": items[0].get("settings"), "agg": agg, "records": scored,
                        "versions": versions, "git_revs": revs})
     groups.sort(key=lambda g: (g["method"], canonical_params(g["params"]),
                                canonical_params(g["settings"] or {})))
