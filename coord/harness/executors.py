@@ -50,20 +50,24 @@ def failure(outcome: str, error: str) -> dict[str, Any]:
 
 @contextmanager
 def watchdog(seconds: float | None):
-    """Raise EpisodeTimeout in this thread after `seconds` (main thread only; else a no-op)."""
+    """Raise EpisodeTimeout in this thread after `seconds` (main thread only; else a no-op).
+    Yields a dict whose "fired" is True once it fired (library code may re-raise the
+    exception as another type)."""
+    state = {"fired": False}
     usable = (seconds is not None and hasattr(signal, "setitimer")
               and threading.current_thread() is threading.main_thread())
     if not usable:
-        yield
+        yield state
         return
 
     def fire(signum: int, frame: Any) -> None:
+        state["fired"] = True
         raise EpisodeTimeout(f"episode exceeded the timeout of {seconds:g} s")
 
     old = signal.signal(signal.SIGALRM, fire)
     signal.setitimer(signal.ITIMER_REAL, seconds)
     try:
-        yield
+        yield state
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, old)
@@ -71,17 +75,18 @@ def watchdog(seconds: float | None):
 
 def run_task(task: Task, timeout: float | None) -> dict[str, Any]:
     """Run one resolved episode; its errors and timeout become its record."""
+    state = {"fired": False}
     try:
-        with watchdog(timeout):
+        with watchdog(timeout) as state:
             built = config.as_dict(controllers.make_controller(task.method,
                                                                task.method_params).cfg)
             if built != task.config:  # e.g. a cluster node with another coord version
                 return failure(FAILED, "the controller config resolves differently in this "
                                f"worker: {built} != {task.config}")
             return run_episode(task.scenario, task.method, task.seed, task.method_params).record
-    except EpisodeTimeout as exc:
-        return failure(TIMEOUT, str(exc))
     except Exception as exc:  # noqa: BLE001 - one broken episode must not end the sweep
+        if state["fired"] or isinstance(exc, EpisodeTimeout):
+            return failure(TIMEOUT, f"episode exceeded the timeout of {timeout:g} s")
         tb = traceback.extract_tb(exc.__traceback__)
         where = f" at {tb[-1].filename}:{tb[-1].lineno}" if tb else ""
         return failure(FAILED, f"{type(exc).__name__}: {exc}{where}")

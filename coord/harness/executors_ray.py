@@ -65,9 +65,12 @@ class RayExecutor:
         in_flight: dict[Any, tuple[Task, float]] = {}
         source = iter(tasks)
         exhausted = False
+        limit, checked = 1, -1e9
         try:
             while True:
-                limit = max(1, int(ray.cluster_resources().get("CPU", 1)))
+                if time.monotonic() - checked > 5.0:  # nodes may join or leave
+                    limit = max(1, int(ray.cluster_resources().get("CPU", 1)))
+                    checked = time.monotonic()
                 while not exhausted and len(in_flight) < limit:
                     task = next(source, None)
                     if task is None:
