@@ -108,11 +108,19 @@ def test_speed_limit_holds_inside_the_qp(solver, cone):
     assert any(np.hypot(*u.x[:2]) > v for u, v in zip(unconstrained, world.v_max))  # binding
 
 
-def test_a_failing_solver_stops_the_robot_and_the_run_goes_on():
-    # lstsq cannot take rows: every QP comes back UNSUPPORTED -> every robot brakes
+def test_a_failing_solver_stops_the_robot_and_the_run_goes_on(monkeypatch):
+    # lstsq cannot take rows: every QP comes back UNSUPPORTED -> every robot brakes. The
+    # config refuses lstsq with constraints, so it runs here under another name.
+    import solvers
+    from solvers import registry
+
+    with pytest.raises(CoordError, match="lstsq solves unconstrained problems only"):
+        make_controller("vpfm_qp", {"solver": "lstsq"})
+    monkeypatch.setitem(registry._REGISTRY, "rowless",
+                        lambda s: solvers.make_solver("lstsq", s))
     sc = scenarios.load("scenarios/antipodal.toml", {"radius": 0.3, "t_max": 1.0})
     world = scenarios.build(sc, np.random.default_rng(0))
-    ctrl = make_controller("vpfm_qp", {"solver": "lstsq", "cone": "kgon"})
+    ctrl = make_controller("vpfm_qp", {"solver": "rowless", "cone": "kgon"})
     ctrl.reset(world, np.random.default_rng(0))
     rec = simulate(world, ctrl, sc.dt, sc.steps).record
     assert rec["outcome"] == "deadlock" and rec["steps"] == sc.steps
