@@ -4,13 +4,15 @@ At most one task per cluster CPU is in flight, so a task starts about when it is
 the driver's deadline (the episode timeout plus `GRACE_S`) measures its run; a task past it is
 cancelled (force) and recorded as a timeout. A task whose worker dies (a node lost) is retried
 by Ray (`MAX_RETRIES`); the driver stores a result only once, when it gets it. The workers get
-``OPENBLAS_NUM_THREADS=1`` (Ray sets only the OpenMP count) and run the watchdog of
+``OPENBLAS_NUM_THREADS=1`` (Ray sets only the OpenMP count; a local Ray inherits it from the
+driver's environment at start-up, a cluster gets it in the job's runtime_env) and run the watchdog of
 `run_task` as well. Every node needs the same coord installed (the task carries the resolved
 episode, not file paths; a worker whose config resolves differently records a failure).
 """
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Iterable, Iterator
 from typing import Any
@@ -49,12 +51,26 @@ class RayExecutor:
     def _init(self, ray: Any) -> bool:
         if ray.is_initialized():
             return False
+        # a local Ray's workers inherit the environment its start-up sees (a runtime_env costs
+        # ~1 s more); a cluster's get it through the job's runtime_env
+        saved = {k: os.environ.get(k) for k in ENV}
         try:
-            ray.init(address=self.address or "local", num_cpus=self.num_cpus, log_to_driver=False,
-                     runtime_env={"env_vars": ENV}, include_dashboard=False)
+            if self.address is None:
+                os.environ.update(ENV)
+                ray.init(address="local", num_cpus=self.num_cpus, log_to_driver=False,
+                         include_dashboard=False)
+            else:
+                ray.init(address=self.address, log_to_driver=False,
+                         runtime_env={"env_vars": ENV})
         except (ConnectionError, ValueError, RuntimeError) as exc:
             raise CoordError(f"cannot start or reach Ray: {exc}".splitlines()[0],
                              field="--address" if self.address else "--executor") from None
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
         return True
 
     def run(self, tasks: Iterable[Task]) -> Iterator[tuple[Task, dict[str, Any]]]:
