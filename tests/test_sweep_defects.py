@@ -270,3 +270,51 @@ def test_a_polygon_error_in_a_part_names_the_file(tmp_path: Path, capsys) -> Non
     bad.write_text(text[:first] + "vertices = [[0.0, 0.0], [0.1, 0.0]]" + text[end:])
     rc, _, err = run_cli(capsys, "run", str(bad), "--method", "vpfm", "--seed", "1")
     assert rc == 2 and "parts.toml" in err and "part[0]" in err, err
+
+
+@dataclass(frozen=True)
+class _MarkConfig:
+    path: str = ""
+
+
+class _Mark:
+    """A test controller that notes each episode it starts in a file, then stands still."""
+
+    name = "mark"
+
+    def __init__(self, cfg: _MarkConfig):
+        self.cfg = cfg
+
+    def reset(self, world, rng) -> None:
+        with open(self.cfg.path, "a") as fh:
+            fh.write("started\n")
+
+    def command(self, world, t: float) -> Command:
+        time.sleep(0.02)
+        return Command(np.zeros((world.n, 3)))
+
+
+def test_a_fatal_store_error_cancels_the_queued_work(tmp_path: Path, capsys,
+                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    from coord.errors import CoordError
+    from coord.harness.store import ResultStore
+
+    monkeypatch.setitem(controllers._REGISTRY, "mark", (_Mark, _MarkConfig))
+    marks = tmp_path / "started.txt"
+    exp = write_experiment(tmp_path, runs=16, methods='["mark"]', t_max="[1.0]")
+    Path(exp).write_text(Path(exp).read_text() + f'[method_params.mark]\npath = "{marks}"\n')
+    db = tmp_path / "r.db"
+    real_put, calls = ResultStore.put, []
+
+    def failing_put(self, *args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise CoordError("disk I/O error (planted)", file=str(db))
+        return real_put(self, *args, **kwargs)
+
+    monkeypatch.setattr(ResultStore, "put", failing_put)
+    rc, _, err = run_cli(capsys, "sweep", exp, "--db", str(db), "--jobs", "2", "--no-table")
+    assert rc == 2 and "planted" in err
+    assert len(rows(db)) == 1
+    started = marks.read_text().count("started")  # the warm-up's one-step episode included
+    assert started <= 6, f"{started} of 16 episodes started after the store failed"
