@@ -54,8 +54,8 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--executor", choices=("serial", "process", "ray"),
                    help="where episodes run (default: serial, or process with --jobs > 1)")
     s.add_argument("--address", help="Ray cluster address (default: start a local Ray)")
-    s.add_argument("--episode-timeout", type=float, default=1800.0, metavar="SECONDS",
-                   help="an episode running longer is stored as a timeout (default 1800)")
+    s.add_argument("--episode-timeout", type=float, default=7200.0, metavar="SECONDS",
+                   help="an episode running longer is stored as a timeout (default 7200)")
     s.add_argument("--retry-failed", action="store_true",
                    help="run failed and timed-out episodes again")
 

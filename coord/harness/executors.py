@@ -34,7 +34,7 @@ from coord.errors import CoordError
 from coord.harness.episodes import Task
 from coord.sim.loop import run_episode
 
-DEFAULT_TIMEOUT_S = 1800.0
+DEFAULT_TIMEOUT_S = 7200.0  # CBF-MPC on dense Table II runs ~20 min per episode on 2 cores
 GRACE_S = 5.0  # a worker this long past its episode's timeout is killed
 FAILED, TIMEOUT = "failed", "timeout"
 
