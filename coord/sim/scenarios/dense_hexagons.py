@@ -9,7 +9,15 @@ from typing import Literal
 import numpy as np
 
 from coord.sim.geometry import Polygon, regular_polygon
-from coord.sim.scenarios.common import MAX_ROBOTS, Common, family, grid_cells, make_world, overlapping, positive
+from coord.sim.scenarios.common import (
+    MAX_ROBOTS,
+    Common,
+    family,
+    grid_cells,
+    make_world,
+    overlapping,
+    positive,
+)
 from coord.sim.world import World
 
 
