@@ -35,9 +35,12 @@ def _fill(db: Path) -> None:
             for method, params in (("vpfm", {"radius": 0.9}), ("vpf", {"radius": 0.9}),
                                    ("vpfm", {"radius": 0.9, "accel_max": 10.0,
                                              "alpha_max": 10.0})):
-                st.put("table1", method, params, run, 100 + run,
+                settings = {"method": method, "scenario": params, "config": {}}
+                st.put("table1", "table1", f"{method}-{sorted(params.items())}-{run}", method,
+                       params, settings, run, 100 + run,
                        _rec(outcome if method != "vpf" else "converged", 200 + run, 100 + run))
-        st.put("table3", "vpfm", {}, 0, 5, _rec("deadlock", 50, 5))
+        st.put("table3", "table3", "vpfm-table3-0", "vpfm", {},
+               {"method": "vpfm", "scenario": {}, "config": {}}, 0, 5, _rec("deadlock", 50, 5))
 
 
 def test_report_writes_tables_figures_and_keeps_the_hand_written_readme(tmp_path, capsys):
@@ -103,8 +106,8 @@ def test_committed_tables_equal_the_stores_numbers(tmp_path):
     db = tmp_path / "results.db"
     shutil.copy(ROOT / "results" / "results.db", db)
     with ResultStore(db) as st:
-        for tid in st.experiments():
-            groups = report.group_records(st.records(tid))
+        for tid in st.tables():
+            groups = report.group_records(st.records(table=tid))
             with open(ROOT / "results" / f"{tid}.csv", encoding="utf-8") as fh:
                 committed = list(csv.DictReader(fh))
             assert len(committed) == len(groups), f"{tid}: rerun coord report"

@@ -86,13 +86,13 @@ def write_report(db: str | Path, out: str | Path, date: str | None = None) -> li
     paper = report.load_paper_tables()
     groups_by_table: dict[str, list[dict[str, Any]]] = {}
     written: list[Path] = []
-    with ResultStore(db) as store:
-        names = store.experiments()
+    with ResultStore(db, create=False) as store:
+        names = store.tables()
         if not names:
             raise CoordError("the results database holds no experiments yet (run coord sweep)",
                              file=str(db))
         for name in names:
-            groups_by_table[name] = report.group_records(store.records(name))
+            groups_by_table[name] = report.group_records(store.records(table=name))
     try:
         out.mkdir(parents=True, exist_ok=True)
         for name, groups in groups_by_table.items():

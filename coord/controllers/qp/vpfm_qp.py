@@ -71,6 +71,9 @@ class VPFMQPConfig(VPFMConfig):
                              f"(available: {', '.join(solvers.available())})")
         if self.cone == "soc" and self.solver not in CONE_BACKENDS:
             yield "cone", f"{self.solver} has no cones (use cone = 'kgon' or 'auto')"
+        if self.solver == "lstsq" and self.constraints:
+            yield "solver", ("lstsq solves unconstrained problems only: set constraints = [] "
+                             "or choose a back-end with constraints")
         if self.kgon_sides < 3:
             yield "kgon_sides", f"must be at least 3, got {self.kgon_sides}"
         if not (self.slack_linear > 0 and self.slack_quadratic > 0):
