@@ -4,6 +4,12 @@ All robots are commanded from the same state and moved together (Euler). After e
 an overlap found by FCL ends the run as a collision; the run converges when every robot is
 within the tolerances of its target; a run not converged at T_max is a deadlock. The
 controller's time is measured apart from the simulator's.
+
+Worlds with walls or a user (the assistive scenarios) also record what a collision was with
+(`collided_with`: "robot", "wall", "user" or None) and, with a user, the smallest clearance
+between any robot and the user (`user_clearance_min_m`, FCL). The world's processes
+(`coord.sim.process`) move the attractors before each command, add disturbances to the step,
+walk the user after it, and must all be done for the run to converge.
 """
 
 from __future__ import annotations
@@ -29,6 +35,9 @@ class Episode:
     world: World
     start: np.ndarray
     trajectory: np.ndarray | None = None
+    targets: np.ndarray | None = None   # (T + 1, N, 3) targets, with the trajectory
+    user: np.ndarray | None = None      # (T + 1, 2) the user's centre, with the trajectory
+    contact: tuple[str, int, int] | None = None  # (kind, robot, other) of the collision
 
 
 def run_episode(scenario: scenarios.Scenario, method: str, seed: int,
@@ -49,37 +58,56 @@ def simulate(world: World, controller: Controller, dt: float, steps: int, *,
              keep_trajectory: bool = False) -> Episode:
     """Step `world` under `controller` (already reset) until collision, convergence or
     `steps` steps (deadlock)."""
-    collisions = CollisionWorld(world.polygons, walls=world.walls or None)
-    collisions.set_poses(world.poses)
+    user = world.user
+    collisions = CollisionWorld(world.polygons, walls=world.walls or None,
+                                user_radius=None if user is None else user.radius)
+    collisions.set_poses(world.poses, None if user is None else user.position)
+    procs = list(world.processes)
     start = world.poses.copy()
     path = np.zeros(world.n)
     arrival = np.full(world.n, -1, dtype=np.int64)
     ctrl_s: list[float] = []
     traj = [start.copy()] if keep_trajectory else None
+    targets = [world.targets.copy()] if keep_trajectory else None
+    user_path = [np.array(user.position, float)] if keep_trajectory and user else None
     min_clear = collisions.min_distance()
+    user_clear = _user_clearance(collisions, world.n) if user else None
     fallbacks = 0
     calls: list[dict[str, Any]] = list(getattr(controller, "warmup_calls", []))
     world.dt = dt
-    outcome, done = "deadlock", 0
+    outcome, done, contact = "deadlock", 0, None
     for step in range(steps):
+        t = step * dt
+        for proc in procs:
+            proc.before_command(world, t)
         t0 = time.perf_counter()
-        cmd = controller.command(world, step * dt)
+        cmd = controller.command(world, t)
         ctrl_s.append(time.perf_counter() - t0)
         fallbacks += cmd.info.fallbacks
         calls.extend(cmd.info.solver_calls)
-        path += world.step(cmd.velocities, dt)
+        external, hold = _disturbances(procs, world, t)
+        path += world.step(cmd.velocities, dt, external, hold)
+        for proc in procs:
+            proc.after_step(world, t + dt)
         done = step + 1
         if traj is not None:
             traj.append(world.poses.copy())
-        collisions.set_poses(world.poses)
+            targets.append(world.targets.copy())
+            if user_path is not None:
+                user_path.append(np.array(user.position, float))
+        collisions.set_poses(world.poses, None if user is None else user.position)
         clearance = collisions.min_distance()  # <= TOUCH_TOL exactly when any_collision()
+        if user is not None:
+            user_clear = min(user_clear, _user_clearance(collisions, world.n))
         if clearance <= TOUCH_TOL:
             outcome, min_clear = "collision", 0.0
+            found = collisions.colliding_pairs()
+            contact = (found[0].kind, found[0].a, found[0].b) if found else ("robot", -1, -1)
             break
         min_clear = min(min_clear, clearance)
         now = world.converged()
         arrival[(arrival < 0) & now] = step
-        if now.all():
+        if now.all() and all(proc.done(world) for proc in procs):
             outcome = "converged"
             break
     record = records.episode_metrics(
@@ -87,9 +115,36 @@ def simulate(world: World, controller: Controller, dt: float, steps: int, *,
         path_length=path, straight_distance=np.hypot(*(start[:, :2] - world.targets[:, :2]).T),
         first_arrival_step=arrival, controller_seconds=np.asarray(ctrl_s),
         min_clearance=min_clear)
+    if world.walls or user is not None:
+        record["collided_with"] = None if contact is None else contact[0]
+    if user is not None:
+        record["user_clearance_min_m"] = 0.0 if contact and contact[0] == "user" else float(
+            user_clear)
+    for proc in procs:
+        record.update(proc.record())
     if calls:
         record["solver"] = records.solver_summary(calls)
     if calls or fallbacks:
         record["fallbacks"] = fallbacks
     return Episode(record=record, world=world, start=start,
-                   trajectory=None if traj is None else np.stack(traj))
+                   trajectory=None if traj is None else np.stack(traj),
+                   targets=None if targets is None else np.stack(targets),
+                   user=None if user_path is None else np.stack(user_path), contact=contact)
+
+
+def _user_clearance(collisions: CollisionWorld, n: int) -> float:
+    """Smallest signed distance from any robot to the user (FCL)."""
+    return min(collisions.user_distance(i)[0] for i in range(n))
+
+
+def _disturbances(procs: list, world: World, t: float
+                  ) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The processes' external velocities (summed) and held robots (any) for this step."""
+    external = hold = None
+    for proc in procs:
+        e, h = proc.disturbance(world, t)
+        if e is not None:
+            external = e if external is None else external + e
+        if h is not None:
+            hold = h if hold is None else hold | h
+    return external, hold

@@ -5,6 +5,12 @@ k's boundary (paper Sec. III-A: "R_k enters the sensing range r_sen of R_i"); ev
 point of i then gets one row for k. Candidate pairs are culled first by a KD-tree on
 reference points (reach: the largest sensing radius plus twice the largest circumradius).
 Rows are grouped by pair (i, k) in order of i, then k.
+
+Obstacles (walls, then the user; `World.n_obstacles`) follow the robot rows, grouped by robot,
+then obstacle, then control point: one row for every control point of robot i within i's
+sensing radius of obstacle j's boundary, with `neighbor = world.n + j`. For a wall the distance
+and normal are as for a robot; for the user (a disc) d = |x - c| - radius, the closest point on
+the circle and the normal (x - c) / |x - c|.
 """
 
 from __future__ import annotations
@@ -14,7 +20,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from coord.sim.geometry import candidate_pairs, outward_normal, point_to_polygon
+from coord.sim.geometry import candidate_pairs, outward_normal, point_to_polygon, transform
 from coord.sim.world import World
 
 
@@ -27,17 +33,89 @@ class Proximity:
     distance: np.ndarray   # (R,) d_k(x), shortest distance to R_k's boundary
     closest: np.ndarray    # (R, 2) x_k,min
     normal: np.ndarray     # (R, 2) n_k(x), unit, from x_k,min toward x (outward)
+    n_robots: int          # world.n: rows with neighbor >= n_robots are obstacles
 
 
 def sense(world: World) -> Proximity:
-    """All (control point, sensed neighbour) rows at the world's current poses."""
+    """All (control point, sensed neighbour) rows at the world's current poses: robots first,
+    then obstacles (walls, then the user)."""
     pts = world.control_world()
     reach = float(world.sensing_radius.max() + 2 * world.shapes.circumradius.max())
     pi, pk = candidate_pairs(world.poses[:, :2], reach)
     ea, eb = world.shapes.world_edges(world.poses)
-    point, robot, nbr, dist, closest, normal = _rows(
-        pts, world.control_start, pi, pk, ea, eb, world.sensing_radius)
-    return Proximity(pts, point, robot, nbr, dist, closest, normal)
+    rows = _rows(pts, world.control_start, pi, pk, ea, eb, world.sensing_radius)
+    if world.n_obstacles:
+        more = obstacle_rows(world, pts)
+        rows = tuple(np.concatenate([a, b]) for a, b in zip(rows, more))
+    return Proximity(pts, *rows, n_robots=world.n)
+
+
+def wall_edges(world: World) -> tuple[np.ndarray, np.ndarray]:
+    """Edge endpoints (W, E, 2) of the posed walls (padded with zero-length edges)."""
+    m = max(len(p.vertices) for p, _ in world.walls)
+    ea, eb = np.zeros((len(world.walls), m, 2)), np.zeros((len(world.walls), m, 2))
+    for w, (poly, pose) in enumerate(world.walls):
+        v = transform(poly.vertices, np.asarray(pose, float))
+        ea[w, :len(v)], eb[w, :len(v)] = v, np.roll(v, -1, axis=0)
+        ea[w, len(v):] = eb[w, len(v):] = v[0]
+    return ea, eb
+
+
+def obstacle_rows(world: World, pts: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The obstacle rows (point, robot, neighbor, distance, closest, normal) of `sense`."""
+    owner, r_sen = world.control_owner, world.sensing_radius
+    parts = []
+    if world.walls:
+        ea, eb = wall_edges(world)
+        parts.append(_wall_rows(pts, owner, ea, eb, r_sen))
+    if world.user is not None:
+        c = np.asarray(world.user.position, float)
+        rel = pts - c
+        norm = np.hypot(rel[:, 0], rel[:, 1])
+        normal = rel / np.maximum(norm, 1e-12)[:, None]
+        normal[norm <= 1e-12] = (1.0, 0.0)
+        d = norm - world.user.radius
+        keep = np.flatnonzero(d <= r_sen[owner])
+        parts.append((keep, owner[keep], np.full(len(keep), len(world.walls)), d[keep],
+                      c + world.user.radius * normal[keep], normal[keep]))
+    point, robot, obst, dist, closest, normal = (np.concatenate(x) for x in zip(*parts))
+    order = np.lexsort((point, obst, robot))  # by robot, then obstacle, then point
+    return (point[order].astype(np.int64), robot[order].astype(np.int64),
+            (obst[order] + world.n).astype(np.int64), dist[order], closest[order],
+            normal[order])
+
+
+@numba.njit(cache=True, nogil=True)
+def _wall_rows(pts, owner, ea, eb, r_sen):  # pragma: no cover
+    n_w, n_p = ea.shape[0], pts.shape[0]
+    point = np.empty(n_w * n_p, np.int64)
+    wall = np.empty(n_w * n_p, np.int64)
+    dist = np.empty(n_w * n_p)
+    closest = np.empty((n_w * n_p, 2))
+    normal = np.empty((n_w * n_p, 2))
+    r = 0
+    for p in range(n_p):
+        px, py = pts[p, 0], pts[p, 1]
+        for w in range(n_w):
+            d, cx, cy, inside = point_to_polygon(px, py, ea[w], eb[w])
+            if d > r_sen[owner[p]] and not inside:
+                continue
+            point[r], wall[r], dist[r] = p, w, d
+            closest[r, 0], closest[r, 1] = cx, cy
+            normal[r, 0], normal[r, 1] = outward_normal(px, py, cx, cy, d, inside)
+            r += 1
+    return point[:r], owner[point[:r]], wall[:r], dist[:r], closest[:r], normal[:r]
+
+
+def obstacle_point_velocity(world: World, j: int, points: np.ndarray) -> np.ndarray:
+    """World-frame velocity (R, 2) of obstacle j at the given boundary points: zero for a
+    wall, the user's velocity for the user."""
+    points = np.asarray(points, float).reshape(-1, 2)
+    if j == len(world.walls) and world.user is not None:
+        return np.broadcast_to(np.asarray(world.user.velocity, float), points.shape).copy()
+    if not 0 <= j < world.n_obstacles:
+        raise IndexError(f"no obstacle {j} (the world has {world.n_obstacles})")
+    return np.zeros_like(points)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -74,7 +152,13 @@ def point_pairs(prox: Proximity) -> tuple[np.ndarray, np.ndarray, np.ndarray, np
     against k, then for k's control points against i (roles swapped). The vertices being
     control points, the smallest d of a pair is the exact polygon distance when they do not
     overlap, and its points are the nearest points."""
-    own = prox.points[prox.point]
-    return (np.r_[prox.robot, prox.neighbor], np.r_[prox.neighbor, prox.robot],
-            np.r_[prox.distance, prox.distance], np.vstack([own, prox.closest]),
-            np.vstack([prox.closest, own]))
+    r = prox.neighbor < prox.n_robots  # robot rows only
+    if r.all():
+        robot, nbr, dist, closest, own = (prox.robot, prox.neighbor, prox.distance,
+                                          prox.closest, prox.points[prox.point])
+    else:
+        robot, nbr, dist, closest = (prox.robot[r], prox.neighbor[r], prox.distance[r],
+                                     prox.closest[r])
+        own = prox.points[prox.point[r]]
+    return (np.r_[robot, nbr], np.r_[nbr, robot], np.r_[dist, dist], np.vstack([own, closest]),
+            np.vstack([closest, own]))

@@ -34,6 +34,16 @@ def limit_acceleration(xi: np.ndarray, previous: np.ndarray, dv_max: float,
 
 
 @dataclass
+class UserDisc:
+    """The user (paper Sec. III-A): a circle-shaped, dynamic, non-reactive obstacle whose
+    external state every robot senses. The simulator, not a controller, moves it."""
+
+    radius: float          # [m]
+    position: np.ndarray   # (2,) world frame [m]
+    velocity: np.ndarray   # (2,) world frame [m/s]
+
+
+@dataclass
 class World:
     """State of the swarm. Velocities are world-frame (vx, vy, omega) of each reference point.
 
@@ -56,6 +66,16 @@ class World:
     dt: float | None = None      # control period [s], set by the simulation
     accel_max: float = np.inf    # linear acceleration limit [m/s^2] (inf: none)
     alpha_max: float = np.inf    # angular acceleration limit [rad/s^2] (inf: none)
+    user: UserDisc | None = None  # the user, moved by the simulator (obstacle len(walls))
+    workspace: tuple[float, float, float, float] | None = None  # room x0, x1, y0, y1 [m]
+    # What the DS methods take for an obstacle in (9)-(12) (`coord.controllers.ds.kernel`):
+    # its buffer b_k [m] (None: the robots' largest buffer).
+    wall_buffer: float | None = None
+    user_buffer: float | None = None
+    user_goal: np.ndarray | None = None  # (2,) where the user walks to (its d_hat in (11)(12))
+    # what the simulator applies each step (`coord.sim.process`): the user's walk, moving
+    # attractors, disturbances; controllers never call these
+    processes: list = field(default_factory=list)
 
     def __post_init__(self) -> None:
         n = len(self.polygons)
@@ -73,6 +93,11 @@ class World:
     @property
     def n(self) -> int:
         return len(self.polygons)
+
+    @property
+    def n_obstacles(self) -> int:
+        """Walls, then the user: obstacle j is wall j for j < len(walls), the user after."""
+        return len(self.walls) + (self.user is not None)
 
     def control_world(self, poses: np.ndarray | None = None) -> np.ndarray:
         """Control points (P, 2) in the world frame."""
@@ -97,11 +122,18 @@ class World:
         """Speed limits: linear speed beyond v_max scaled back to v_max, |omega| clipped."""
         return limit_speed(command, self.v_max, self.omega_max)
 
-    def step(self, command: np.ndarray, dt: float) -> np.ndarray:
+    def step(self, command: np.ndarray, dt: float, external: np.ndarray | None = None,
+             hold: np.ndarray | None = None) -> np.ndarray:
         """Apply the command to all robots at once (Euler) after the speed limits and then the
-        acceleration limits (relative to the current velocities); returns the distance moved."""
+        acceleration limits (relative to the current velocities); returns the distance moved.
+        Disturbances (applied by the simulator): `external` (N, 3) velocities added after the
+        limits, `hold` (N,) robots held still; the velocities become the actual motion."""
         self.velocities = limit_acceleration(self.saturate(command), self.velocities,
                                              self.accel_max * dt, self.alpha_max * dt)
+        if external is not None:
+            self.velocities = self.velocities + external
+        if hold is not None:
+            self.velocities = np.where(np.asarray(hold, bool)[:, None], 0.0, self.velocities)
         delta = dt * self.velocities
         self.poses = self.poses + delta
         self.poses[:, 2] = wrap_angle(self.poses[:, 2])

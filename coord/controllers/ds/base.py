@@ -67,6 +67,7 @@ class DSController:
     def point_velocities(self, world: World, prox) -> tuple[np.ndarray, np.ndarray]:
         """Desired velocity and weight of every control point (1)-(14); records per robot in
         `self.repelled` whether a repulsion acts on one of its points (for output stages)."""
+        self.attractors = world.control_targets()  # the targets may move (dynamic attractors)
         xdot, weight, repelled = point_velocities(world, prox, self.attractors, self.switches)
         self.repelled = np.bincount(world.control_owner, repelled, world.n) > 0
         return xdot, weight

@@ -13,8 +13,9 @@ distance between R_i and R_k, p_i, p_k their nearest points and n = (p_i - p_k) 
 nearest points may close their gap within one step dt by at most alpha (d - d_safe), i.e.
 h_{t+1} >= (1 - alpha) h_t to first order. The neighbour's velocity v_k is taken as known
 (its last command). Distances and nearest points come from the control-point rows (exact
-for polygons, whose vertices are control points; checked against FCL in the tests), walls'
-from the FCL service. The slack keeps every problem feasible; a robot whose solver fails stops.
+for polygons, whose vertices are control points; checked against FCL in the tests); walls and
+the user from the obstacle rows of `sense` (a control point against the obstacle's boundary,
+the obstacle's velocity from `obstacle_point_velocity`). The slack keeps every problem feasible; a robot whose solver fails stops.
 With every constraint off the QP is the paper's least squares and reproduces `vpfm`.
 
 Back-ends get the same QP in better-scaled variables x = T x' (`solvers.transform`; rows,
@@ -35,8 +36,7 @@ import numpy as np
 from coord.controllers.base import Command, StepInfo, register
 from coord.controllers.ds.fields import wls_system
 from coord.controllers.ds.vpfm import VPFM, VPFMConfig
-from coord.sim.collision import CollisionWorld
-from coord.sim.proximity import Proximity, point_pairs, sense
+from coord.sim.proximity import Proximity, obstacle_point_velocity, point_pairs, sense
 from coord.sim.world import World, limit_speed
 
 CONE_BACKENDS = ("clarabel", "cvxpy-clarabel")
@@ -99,8 +99,6 @@ class VPFMQP(VPFM):
             self._cache: dict = {}
             self.last_map: np.ndarray | None = None
             self.solver = solvers.make_solver(self.cfg.solver, self.cfg.profile)
-            self.collisions = (CollisionWorld(world.polygons, walls=world.walls)
-                               if self.cfg.safety and world.walls else None)
 
     def problems(self, world: World, cone: bool = True) -> list:
         """Every robot's QP at the current state, the speed limit as a cone or (cone=False)
@@ -226,7 +224,7 @@ class VPFMQP(VPFM):
     def safety_rows(self, world: World, prox: Proximity) -> list[np.ndarray]:
         """Per robot, the CBF rows [a (4,), lower bound] of its `max_rows` nearest point pairs
         (`point_pairs`: its control points against sensed neighbours and theirs against it,
-        the nearest pair of each neighbour among them) and its walls."""
+        the nearest pair of each neighbour among them) and its obstacle rows (walls, the user)."""
         out = [np.empty((0, 5)) for _ in range(world.n)]
         if not self.cfg.safety:
             return out
@@ -234,17 +232,19 @@ class VPFMQP(VPFM):
             raise ValueError("vpfm_qp's safety rows need world.dt (set by the simulation)")
         i, k, d, p_i, p_k = point_pairs(prox)
         v_k, p_ref = world.velocities[k], world.poses[k, :2]
-        if world.walls:  # walls: static, from the collision service
-            self.collisions.set_poses(world.poses)
-            extra = [(r, *self.collisions.wall_distance(r, w)) for r in range(world.n)
-                     for w in range(len(world.walls))]
-            i = np.r_[i, [e[0] for e in extra]]
-            d = np.r_[d, [e[1] for e in extra]]
-            p_i = np.vstack([p_i, *[e[2][None] for e in extra]])
-            p_k = np.vstack([p_k, *[e[3][None] for e in extra]])
-            v_k = np.vstack([v_k, np.zeros((len(extra), 3))])
-            p_ref = np.vstack([p_ref, p_k[len(p_ref):]])
+        obst = np.flatnonzero(prox.neighbor >= prox.n_robots)
+        if len(obst):  # walls and the user: rows from the obstacle rows of `sense`
+            j = prox.neighbor[obst] - prox.n_robots
+            c = prox.closest[obst]
+            v_o = np.zeros((len(obst), 3))
+            for o in np.unique(j):
+                v_o[j == o, :2] = obstacle_point_velocity(world, int(o), c[j == o])
+            i, d = np.r_[i, prox.robot[obst]], np.r_[d, prox.distance[obst]]
+            p_i, p_k = np.vstack([p_i, prox.points[prox.point[obst]]]), np.vstack([p_k, c])
+            v_k, p_ref = np.vstack([v_k, v_o]), np.vstack([p_ref, c])  # no rotation about c
         n = (p_i - p_k) / np.maximum(d, 1e-12)[:, None]
+        if len(obst):
+            n[len(n) - len(obst):] = prox.normal[obst]  # outward, also for a signed user d
         r = p_i - world.poses[i, :2]
         v_pk = v_k[:, :2] + v_k[:, 2:3] * np.stack([-(p_k - p_ref)[:, 1], (p_k - p_ref)[:, 0]], 1)
         decay = self.cfg.alpha * (d - self.cfg.d_safe) / world.dt
