@@ -23,10 +23,12 @@ import numpy as np
 import shapely
 
 from coord.controllers.base import Command, StepInfo, register
-from coord.sim.geometry import candidate_pairs, transform_many, wrap_angle
+from coord.sim.geometry import candidate_pairs, transform, transform_many, wrap_angle
+from coord.sim.proximity import sense
 from coord.sim.world import World
 
 _APEX = {"vo": 0, "rvo": 1, "hrvo": 2}
+USER_SIDES = 12  # the user's disc as a circumscribed regular polygon (the VO needs vertices)
 _DT0, _KMAX = 0.1, 200  # control period [s] until world.dt or two calls' t give it; grid cap
 
 
@@ -182,13 +184,14 @@ def _plan(verts, nv, vel, vdes, vmax, start, nbr, margin, mode, static_vo, horiz
     v_des clipped to it, within v_max, the free one nearest v_des (exact ties: right of v_des),
     else (penal[i]) the one minimizing weight / t_c + |v - v_des|."""
     hm = 2 * verts.shape[1]
-    for i in range(len(nv)):
+    for i in range(len(start) - 1):  # robots; bodies past them are obstacles
         nn = start[i + 1] - start[i]
         E, P = np.empty((nn, hm, 9)), np.empty((nn, 14))
         for j in range(nn):
             k = nbr[start[i] + j]
             _prep(verts[i, :nv[i]], verts[k, :nv[k]], margin[start[i] + j], E[j], P[j])
-            P[j, 11], P[j, 12], P[j, 13] = _apex(P[j], vel[i], vel[k], mode, static_vo)
+            P[j, 11], P[j, 12], P[j, 13] = _apex(P[j], vel[i], vel[k],
+                                                 mode if k < len(start) - 1 else 0, static_vo)
         K = min(int(box / step + 1e-9), _KMAX)
         cand = np.empty(((2 * K + 1) ** 2 + 1, 2))
         cand[0] = np.minimum(np.maximum(vdes[i], vel[i] - box), vel[i] + box)
@@ -286,14 +289,43 @@ class PolytopicVO:
         dist = np.hypot(*(pose[i, :2] - pose[k, :2]).T)
         keep = dist <= world.sensing_radius[i] + self.radius[i] + self.radius[k]
         i, k = i[keep], k[keep].astype(np.int64)
+        vel, nv = world.velocities[:, :2], self.nv
+        if world.n_obstacles:
+            verts, nv, vel, i, k = self._obstacles(world, verts, i, k)
         start = np.searchsorted(i, np.arange(world.n + 1)).astype(np.int64)
         margin = np.full(len(i), cfg.safe_margin_m)
         if cfg.rotation_sweep:
-            spin = self.radius * self.dt
-            margin += spin[i] * np.abs(omega[i]) + spin[k] * np.abs(world.velocities[k, 2])
+            spin = np.r_[self.radius * self.dt, np.zeros(len(nv) - world.n)]
+            w_k = np.r_[world.velocities[:, 2], np.zeros(len(nv) - world.n)]
+            margin += spin[i] * np.abs(omega[i]) + spin[k] * np.abs(w_k[k])
         out, penal = np.zeros((world.n, 2)), np.zeros(world.n, dtype=np.bool_)
-        _plan(verts, self.nv, np.ascontiguousarray(world.velocities[:, :2]),
+        _plan(verts, nv, np.ascontiguousarray(vel),
               np.ascontiguousarray(vdes), np.ascontiguousarray(world.v_max, dtype=float),
               start, k, margin, _APEX[cfg.apex], cfg.static_neighbor_vo, cfg.horizon_s,
               cfg.accel_max * self.dt, cfg.grid_step, cfg.penalty_weight, out, penal)
         return Command(np.column_stack([out, omega]), StepInfo(fallbacks=int(penal.sum())))
+
+    def _obstacles(self, world: World, verts: np.ndarray, i: np.ndarray, k: np.ndarray):
+        """Walls (static polygons) and the user (a moving, non-reactive obstacle: the VO apex at
+        its velocity, its disc as the circumscribed `USER_SIDES`-gon) appended as bodies
+        n + j; pairs from the obstacle rows of `sense` (j within r_sen of some control point)."""
+        bodies = [transform(p.vertices, np.asarray(q, float)) for p, q in world.walls]
+        vel = [np.zeros(2)] * len(bodies)
+        if world.user is not None:
+            a = 2 * np.pi * (np.arange(USER_SIDES) + 0.5) / USER_SIDES
+            r = world.user.radius / np.cos(np.pi / USER_SIDES)
+            bodies.append(np.asarray(world.user.position) + r * np.column_stack([np.cos(a),
+                                                                                np.sin(a)]))
+            vel.append(np.asarray(world.user.velocity, float))
+        bodies = [_convex(b) for b in bodies]
+        m = max(verts.shape[1], max(len(b) for b in bodies))
+        pad = lambda v: np.vstack([v, np.repeat(v[:1], m - len(v), 0)])  # noqa: E731
+        allv = np.stack([pad(v) for v in verts] + [pad(b) for b in bodies])
+        nv = np.r_[self.nv, [len(b) for b in bodies]].astype(np.int64)
+        prox = sense(world)
+        obst = prox.neighbor >= world.n
+        pairs = np.unique(np.column_stack([prox.robot[obst], prox.neighbor[obst]]), axis=0)
+        i2, k2 = np.r_[i, pairs[:, 0]], np.r_[k, pairs[:, 1]].astype(np.int64)
+        order = np.lexsort((k2, i2))
+        velocity = np.vstack([world.velocities[:, :2], *vel])
+        return allv, nv, velocity, i2[order], k2[order]

@@ -5,7 +5,8 @@ omni-directional polygon robots: every robot solves its own NLP (`cbf_mpc.nlp`) 
 
 Slots: up to K = `max_neighbors` robots within the sensing radius (polygon distance), the K
 nearest, each with P_max slots (P_max: most convex pieces of any robot), plus one slot per
-convex wall piece (active within the sensing radius). A robot keeps its slot while it stays
+convex wall piece and one for the user (its disc as the circumscribed hexagon, predicted at
+constant velocity), each active within the sensing radius. A robot keeps its slot while it stays
 among the K nearest. Inactive slots have lam = mu = 0 fixed by bounds (IPOPT drops fixed
 variables) and free rows, so one NLP is built per robot shape and slot count and only
 re-parameterized. Cost per robot: N_c * P_i * S dual sets, each M_p + M_max variables and
@@ -64,11 +65,17 @@ class CBFMPC:
                        for poly in world.polygons]
         self.walls = _pieces([v for poly, pose in world.walls
                               for v in convex_pieces(poly.to_shapely(pose))])
+        self.user_piece = None  # the user: its disc as a circumscribed hexagon, body frame
+        if world.user is not None:
+            a = 2 * np.pi * (np.arange(6) + 0.5) / 6
+            r = world.user.radius / np.cos(np.pi / 6)
+            self.user_piece = Piece.from_vertices(r * np.column_stack([np.cos(a), np.sin(a)]))
         self.p_max = max(len(p) for p in self.pieces)
         k_slots = min(cfg.max_neighbors, world.n - 1) if cfg.barrier else 0
         self.k_slots = k_slots
-        n_slots = k_slots * self.p_max + (len(self.walls) if cfg.barrier else 0)
-        m_max = max([q.m for ps in self.pieces for q in ps] + [q.m for q in self.walls])
+        obstacles = self.walls + ([self.user_piece] if self.user_piece else [])
+        n_slots = k_slots * self.p_max + (len(obstacles) if cfg.barrier else 0)
+        m_max = max([q.m for ps in self.pieces for q in ps] + [q.m for q in obstacles])
         self.problems, self.built = [], 0
         self.pending_build = np.zeros(world.n)  # reported with each robot's first call
         for i, poly in enumerate(world.polygons):
@@ -147,6 +154,15 @@ class CBFMPC:
             out.append(None if h0.min() > r_sen else
                        (piece, zero, zero, h0, [r[1] for r in res], [r[2] for r in res],
                         ("wall", w)))
+        if self.user_piece is not None:  # moving, non-reactive: predicted at constant velocity
+            upose = np.r_[world.user.position, 0.0]
+            uvel = np.r_[world.user.velocity, 0.0]
+            res = [dual_distance(own, world.poses[i], self.user_piece, upose)
+                   for own in self.pieces[i]]
+            h0 = np.array([r[0] for r in res])
+            out.append(None if h0.min() > r_sen else
+                       (self.user_piece, upose, uvel, h0, [r[1] for r in res],
+                        [r[2] for r in res], ("user", 0)))
         return out
 
     # --- one robot -------------------------------------------------------------------------
