@@ -30,10 +30,13 @@ KEY_PARAMS = {"radius_m": "radius", "density_pct": "density"}
 RATES = ("scr", "rcr", "coll", "dead")
 STATS = ("t_conv", "dist_ratio", "tpi")
 _ROBOT_COLS = ("rcr", "scr", "coll", "dead", *STATS)
-COLUMNS = {"table1": ("scr", "coll", "dead", *STATS), "table2": _ROBOT_COLS, "table3": _ROBOT_COLS}
+COLUMNS = {"table1": ("scr", "coll", "dead", *STATS), "table2": _ROBOT_COLS, "table3": _ROBOT_COLS,
+           "table4": ("scr", "coll", "dead", "t_conv", "tpi"),
+           "table5": ("scr", "coll", "dead", "t_conv", "tpi")}
 HEADERS = {"scr": "SCR [%]", "rcr": "RCR [%]", "coll": "Coll. [%]", "dead": "Dead. [%]",
            "t_conv": "T_conv [s]", "dist_ratio": "Dist. ratio [%]", "tpi": "TPI [s]",
-           "radius_m": "Radius [m]", "density_pct": "Density [%]"}
+           "radius_m": "Radius [m]", "density_pct": "Density [%]", "attractors": "Attractors",
+           "setup": "Use case"}
 _ROMAN = ("I", "II", "III", "IV", "V", "VI", "VII", "VIII", "IX", "X")
 CAPTION = ("Cells: ours (paper). Rates in % with 95 % Wilson interval; mean ± sample std;"
            " T_conv and Dist. ratio over converged runs; TPI = mean controller time per"
@@ -121,9 +124,21 @@ def _same(a: Any, b: Any) -> bool:
     return a == b
 
 
+def _setup(params: dict[str, Any]) -> str:
+    """Table V's use case of a run's parameters: clearing the way (a clear_way grid names
+    `attractors`), room reconfiguration with or without disturbances."""
+    if "attractors" in params:
+        return "clearing_the_way"
+    if params.get("disturbances") == "random":
+        return "room_reconfiguration_disturbed"
+    return "room_reconfiguration"
+
+
 def _key_value(params: dict[str, Any], key: str | None) -> Any:
     if key is None:
         return None
+    if key == "setup" and "setup" not in params:
+        return _setup(params)
     return params.get(KEY_PARAMS.get(key, key), params.get(key))
 
 
