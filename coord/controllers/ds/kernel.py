@@ -92,7 +92,7 @@ def point_velocities(world: World, prox: Proximity, attractors: np.ndarray,
     if world.n_obstacles:
         poses, vel, buffer, r_sen, d_hat = with_obstacles(world, d_hat)
     return _kernel(prox.points, attractors, f_max, prox.point, prox.robot, prox.neighbor,
-                   prox.distance, prox.normal, poses, vel, buffer, r_sen, d_hat, *sw)
+                   prox.distance, prox.normal, poses, vel, buffer, r_sen, d_hat, world.n, *sw)
 
 
 def with_obstacles(world: World, d_hat: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -106,7 +106,9 @@ def with_obstacles(world: World, d_hat: np.ndarray) -> tuple[np.ndarray, ...]:
       (`World.user_goal`; inf, never converged, when it has none): (11)(12) regulate its
       repulsion like a robot's, full while it walks, down to its buffer once it stands at its
       goal (else a user standing within r_sen of a piece would hold it off its target for
-      ever); its velocity enters (2)(3) as a neighbour's (omega = 0 about its centre);
+      ever); its velocity enters (2)(3) as a neighbour's (omega = 0 about its centre), also for
+      a method that takes robot neighbours as static (DSM's default), as [23] treats moving
+      obstacles;
     - buffer: `World.wall_buffer` / `World.user_buffer` (None: the robots' largest);
       r_sen: the robots' largest sensing radius (an obstacle has no sensor; (10)-(12) need one).
     A wall's reference point (for `radial_basis`) is the centroid of its vertices.
@@ -132,7 +134,7 @@ def with_obstacles(world: World, d_hat: np.ndarray) -> tuple[np.ndarray, ...]:
 
 @numba.njit(cache=True, nogil=True)
 def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, vel, buffer, r_sen,
-            d_hat, modulation, repulsion, distance, c_n, c_e, beta, no_tail_effect, cutoff,
+            d_hat, n_robots, modulation, repulsion, distance, c_n, c_e, beta, no_tail_effect, cutoff,
             radial_basis, neighbor_velocity, combine, repulsion_from, saturate_attraction,
             gamma_crit_lo, gamma_crit_hi):  # pragma: no cover
     n_pts = points.shape[0]
@@ -170,8 +172,8 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
             if neighbor_velocity == NBR_APPROACHING_NORMAL:
                 s = max(ux * nx + uy * ny, 0.0)
                 ux, uy = s * nx, s * ny
-            elif neighbor_velocity == NBR_NONE:
-                ux, uy = 0.0, 0.0
+            elif neighbor_velocity == NBR_NONE and k < n_robots:
+                ux, uy = 0.0, 0.0  # obstacles keep their velocity (walls: 0; the user: its)
             elif neighbor_velocity == NBR_CODE:
                 ux, uy = shared[p, 0], shared[p, 1]
             lam_n, lam_e = eigenvalues(g, c_n, c_e)  # (6)
@@ -208,7 +210,7 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
     xdot = np.empty((n_pts, 2))
     if combine == COMBINE_PRODUCT:
         _product_modulation(f, points, point, nbr, gam, normal, poses, vel, c_n, c_e,
-                            neighbor_velocity, cutoff, modulation, acc)
+                            neighbor_velocity, cutoff, modulation, acc, n_robots)
     for p in range(n_pts):
         vx, vy = f[p, 0], f[p, 1]
         if w_sum[p] > 0.0:
@@ -283,7 +285,8 @@ def _code_velocity(points, point, nbr, gam, w_row, normal, poses, vel, cutoff,
 
 @numba.njit(cache=True, nogil=True)
 def _product_modulation(f, points, point, nbr, gam, normal, poses, vel, c_n, c_e,
-                        neighbor_velocity, cutoff, modulation, out):  # pragma: no cover
+                        neighbor_velocity, cutoff, modulation, out,
+                        n_robots):  # pragma: no cover
     """Ref. [23]'s combination: v = prod_k M_k (f - u) + u, each M_k with eigenvalues
     1 -+ w_k c / Gamma_k (6) and the weights of `obstacle_weights`; u is the weighted mean of
     the neighbours' point velocities (zero for static neighbours). Writes v into out[:, :2]."""
@@ -307,9 +310,9 @@ def _product_modulation(f, points, point, nbr, gam, normal, poses, vel, c_n, c_e
         rows, g = rows[keep], g[keep]
         w = obstacle_weights(g)
         ux, uy = 0.0, 0.0
-        if neighbor_velocity != NBR_NONE:
-            for j in range(len(rows)):
-                k = nbr[rows[j]]
+        for j in range(len(rows)):
+            k = nbr[rows[j]]
+            if neighbor_velocity != NBR_NONE or k >= n_robots:  # obstacles: their velocity
                 vx, vy = rigid_velocity(vel[k, 0], vel[k, 1], vel[k, 2],
                                         points[p, 0] - poses[k, 0], points[p, 1] - poses[k, 1])
                 ux, uy = ux + w[j] * vx / w.sum(), uy + w[j] * vy / w.sum()

@@ -1,0 +1,169 @@
+"""Walls and the user in every controller's sensing; disturbances applied by the simulator;
+bad input of the assistive scenario files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from coord.cli import main
+from coord.controllers import Command, known, make_controller
+from coord.errors import CoordError
+from coord.sim import scenarios
+from coord.sim.attractors import AttractorConfig, DynamicAttractors, UserWalk
+from coord.sim.disturbances import Disturbances, Event
+from coord.sim.geometry import rectangle
+from coord.sim.loop import simulate
+from coord.sim.scenarios.rooms import room_walls
+from coord.sim.world import UserDisc, World
+
+ROOT = Path(__file__).resolve().parents[1]
+CLEAR = ROOT / "scenarios" / "clear_way.toml"
+ROOM = ROOT / "scenarios" / "room_reconfig.toml"
+FAST = {"cbf_mpc": {"horizon": 4, "barrier_steps": 2}}
+
+
+def _piece(pose, target, walls=True) -> World:
+    w = World(polygons=[rectangle(0.5, 0.45)], poses=np.array([pose], float),
+              targets=np.array([target], float), v_max=np.array([0.6]),
+              omega_max=np.array([2.0]), sensing_radius=np.array([2.0]),
+              buffer=np.array([0.15]), edge_points="midpoints", dt=0.05)
+    if walls:
+        w.walls = room_walls((-3.0, 3.0, -2.0, 2.0), 0.5)
+        w.workspace = (-3.0, 3.0, -2.0, 2.0)
+    return w
+
+
+def _ctrl(method):
+    kw = {k: v for k, v in FAST.get(method, {}).items()}
+    try:
+        return make_controller(method, kw)
+    except CoordError:
+        return make_controller(method)
+
+
+@pytest.mark.parametrize("method", known())
+def test_a_piece_next_to_a_wall_is_never_commanded_into_it(method):
+    # the target lies behind the top wall: attraction pulls the piece into it
+    w = _piece((0.0, 1.55, 0.0), (0.0, 2.6, 0.0))
+    ctrl = _ctrl(method)
+    ctrl.reset(w, np.random.default_rng(0))
+    ep = simulate(w, ctrl, 0.05, 40)
+    assert ep.record["outcome"] != "collision", ep.record
+    assert ep.record["collided_with"] is None
+    assert ep.record["min_clearance_m"] > 0.0
+    top = w.poses[0, 1] + 0.225  # the piece's top edge stays below the wall's face
+    assert top < 2.0
+
+
+@pytest.mark.parametrize("method", known())
+def test_every_method_senses_the_user_and_moves_out_of_its_way(method):
+    w = _piece((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    w.user = UserDisc(0.25, np.array([-2.0, 0.05]), np.zeros(2))
+    w.user_goal = np.array([2.5, 0.05])
+    w.processes = [DynamicAttractors(w, AttractorConfig(), dynamic=False),
+                   UserWalk(w, w.user_goal, 0.5)]
+    ctrl = _ctrl(method)
+    ctrl.reset(w, np.random.default_rng(0))
+    ep = simulate(w, ctrl, 0.05, 60 if method == "cbf_mpc" else 120)
+    rec = ep.record
+    assert rec["displacement_max_m"] > 0.1, rec  # the piece left its target for the user
+    if method not in ("dsm", "safe_hdsm"):  # these only modulate (no repulsion acts at rest:
+        assert rec["collided_with"] is None, rec  # the user, faster than (I - M) u, catches up)
+
+
+def test_vpfm_qp_moves_a_piece_in_the_users_path_away_without_contact():
+    w = _piece((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    w.user = UserDisc(0.25, np.array([-1.2, 0.0]), np.zeros(2))
+    w.user_goal = np.array([2.5, 0.0])
+    w.processes = [DynamicAttractors(w, AttractorConfig(), dynamic=False),
+                   UserWalk(w, w.user_goal, 0.5)]
+    ctrl = make_controller("vpfm_qp")
+    ctrl.reset(w, np.random.default_rng(0))
+    ep = simulate(w, ctrl, 0.05, 100, keep_trajectory=True)
+    assert ep.record["collided_with"] is None
+    assert ep.record["user_clearance_min_m"] > 0.0
+    # the piece moves away from the approaching user (ahead of it, on its line)
+    x = ep.trajectory[:, 0, 0]
+    assert x[40] > 0.5 and np.all(np.diff(x) >= -1e-12)
+    gap = np.hypot(*(ep.user - ep.trajectory[:, 0, :2]).T)
+    assert gap.min() > 0.25 + 0.225
+
+
+class _Still:
+    """A controller that always commands (0.1, 0, 0): what moves beyond that is the simulator's."""
+
+    name = "still"
+
+    def reset(self, world, rng):
+        pass
+
+    def command(self, world, t):
+        return Command(np.tile([0.1, 0.0, 0.0], (world.n, 1)))
+
+
+def test_disturbances_are_applied_by_the_simulator():
+    w = _piece((0.0, 0.0, 0.0), (5.0, 0.0, 0.0), walls=False)
+    w.polygons.append(rectangle(0.5, 0.45))
+    w = World(polygons=[rectangle(0.5, 0.45)] * 2, poses=np.array([[0, 0, 0], [0, 2, 0.0]]),
+              targets=np.array([[9, 0, 0], [9, 2, 0.0]]), v_max=np.full(2, 0.6),
+              omega_max=np.full(2, 2.0), sensing_radius=np.full(2, 2.0), buffer=np.full(2, 0.15))
+    w.processes = [Disturbances([Event("push", 0, 0.0, 1.0, 0.2, np.pi / 2),
+                                 Event("stop", 1, 0.0, 1.0, 0.0, 0.0)])]
+    ep = simulate(w, _Still(), 0.1, 20, keep_trajectory=True)
+    tr = ep.trajectory
+    assert np.allclose(tr[10, 0, :2], [0.1, 0.2])  # commanded 0.1 m/s x plus 0.2 m/s y
+    assert np.allclose(tr[10, 1, :2], [0.0, 2.0])  # held still during the stop
+    assert np.allclose(tr[20, 1, :2], [0.1, 2.0])  # then moves as commanded
+    assert [d["kind"] for d in ep.record["disturbances"]] == ["push", "stop"]
+
+
+def test_random_disturbance_schedules_are_seeded():
+    sc = scenarios.load(ROOM, {"disturbances": "random", "layout": "random"})
+
+    def events(seed):
+        w = scenarios.build(sc, np.random.default_rng(seed))
+        return w.poses.copy(), [e for p in w.processes for e in p.events]
+
+    (p1, e1), (p2, e2), (p3, e3) = events(1), events(1), events(2)
+    assert np.array_equal(p1, p2) and e1 == e2 and len(e1) == sc.n_disturbances
+    assert e1 != e3 and not np.array_equal(p1, p3)
+    for e in e1:
+        assert sc.disturbance_window[0] <= e.t <= sc.disturbance_window[1]
+        assert e.kind in ("push", "pull", "stop")
+    none = scenarios.build(scenarios.load(ROOM), np.random.default_rng(1))
+    assert none.processes == []
+
+
+def test_recovery_time_is_measured_from_the_end_of_the_event():
+    sc = scenarios.load(ROOM, {"events": [{"kind": "push", "piece": 0, "t": 40.0,
+                                           "duration": 1.0, "speed": 0.3, "angle": 0.0}]})
+    from coord.sim.loop import run_episode
+
+    rec = run_episode(sc, "vpfm", 1).record
+    assert rec["outcome"] == "converged" and rec["t_conv_s"] > 41.0
+    (d,) = rec["disturbances"]
+    assert d["recovery_s"] is not None and 0.0 < d["recovery_s"] <= rec["t_conv_s"] - 41.0 + 1e-9
+
+
+@pytest.mark.parametrize("path, sets, field", [
+    (CLEAR, ["user_y=[-3.0, 1.0]"], "user_y"),
+    (CLEAR, ["user_x=[-6.0, 3.75]"], "user_x"),
+    (CLEAR, ["attractors=moving"], "attractors"),
+    (CLEAR, ["pieces=[[0.6, 0.55, 0.0, 0.0, 0.0], [0.5, 0.45, 0.3, 0.1, 0.0]]"], "pieces"),
+    (ROOM, ["disturbance_duration=[-1.0, 2.0]"], "disturbance_duration"),
+    (ROOM, ['events=[{kind = "push", piece = 0, t = 1.0, duration = -2.0}]'],
+     "events[0].duration"),
+    (ROOM, ["targets=[[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [1.0, 1.0, 0.0], [-1.0, -1.0, 0.0]]"],
+     "targets"),
+])
+def test_bad_input_is_one_line_naming_file_field_and_problem(path, sets, field, capsys):
+    args = ["run", str(path), "--method", "vpfm", "--seed", "0"]
+    for s in sets:
+        args += ["--set", s]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert str(path) in err and f": {field}: " in err, err
