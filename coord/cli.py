@@ -44,6 +44,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="override a scenario key or a controller config key")
     r.add_argument("--json", action="store_true", help="print the record as JSON (last line)")
     r.add_argument("--plot", metavar="FILE", help="draw the trajectories into FILE (png/pdf/svg)")
+    r.add_argument("--animate", metavar="FILE.gif", help="write an animation of the episode")
 
     s = sub.add_parser("sweep", help="run (or resume) experiments into the results store")
     s.add_argument("experiments", nargs="+", help="experiment files (TOML)")
@@ -101,11 +102,14 @@ def _cmd_run(a: argparse.Namespace) -> int:
     scen_over, ctrl_over = _split_overrides(a.set, a.method, a.scenario)
     sc = scenarios.load(a.scenario, scen_over)
     make_controller(a.method, ctrl_over, source="--set")  # validate before running
-    ep = run_episode(sc, a.method, a.seed, ctrl_over, keep_trajectory=bool(a.plot))
+    ep = run_episode(sc, a.method, a.seed, ctrl_over, keep_trajectory=bool(a.plot or a.animate))
     rec = ep.record
     if a.plot:
         from coord.harness.plots import plot_episode
         plot_episode(ep, a.plot)
+    if a.animate:
+        from coord.harness.animate import animate_episode
+        animate_episode(ep, a.animate)
     if a.json:
         print(json.dumps(rec))
     else:

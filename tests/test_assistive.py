@@ -167,3 +167,24 @@ def test_bad_input_is_one_line_naming_file_field_and_problem(path, sets, field, 
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1
     assert str(path) in err and f": {field}: " in err, err
+
+
+def test_the_animation_has_the_expected_number_of_frames(tmp_path):
+    from PIL import Image
+
+    from coord.harness.animate import animate_episode, frame_steps
+    from coord.sim.loop import run_episode
+
+    sc = scenarios.load(CLEAR, {"t_max": 1.0, "attractors": "dynamic"})
+    ep = run_episode(sc, "vpfm", 3, keep_trajectory=True)
+    assert len(ep.trajectory) == 21 and ep.user.shape == (21, 2) and ep.targets.shape[0] == 21
+    for max_frames, expected in ((300, 21), (8, 8)):
+        path = tmp_path / f"ep{max_frames}.gif"
+        assert animate_episode(ep, path, max_frames=max_frames) == expected
+        with Image.open(path) as im:
+            assert im.n_frames == expected
+            size = im.size
+    with Image.open(tmp_path / "ep300.gif") as im:
+        assert im.size == size  # a fixed figure size
+    steps = frame_steps(1601, 300)
+    assert len(steps) == 300 and steps[0] == 0 and steps[-1] == 1600
