@@ -63,7 +63,7 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--method", action="append", help="controllers to time (default vpfm)")
     b.add_argument("--steps", type=int, default=300)
     b.add_argument("--case", action="append", help="cases to run (default: all; "
-                   "antipodal_10, hexagons_19, lattice_50, lattice_100, lattice_200)")
+                   "antipodal_10, hexagons_19, lattice_50, lattice_100, lattice_200, clear_way_18)")
 
     f = sub.add_parser("profile", help="every QP back-end on the same recorded VPFM-QP problems")
     f.add_argument("--json", action="store_true", help="one JSON object per back-end and line")

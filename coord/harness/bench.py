@@ -1,6 +1,7 @@
 """Controller time per iteration on the paper's scenarios and on larger hexagon lattices.
 
-Each case runs the controller in closed loop (world stepped, no collision checks) for a fixed
+Each case runs the controller in closed loop (world stepped, the user walked and the attractors
+moved where the scenario has them, no collision checks) for a fixed
 number of steps from a seeded start and reports the controller's seconds per iteration, for
 all robots together (as the paper's Time Per Iteration).
 """
@@ -17,6 +18,7 @@ import numpy as np
 from coord.controllers import make_controller
 from coord.errors import CoordError
 from coord.sim import scenarios
+from coord.sim.collision import CollisionWorld
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 # The paper's public code measured on this 2-core machine (FACTS.md), seconds per iteration.
@@ -37,6 +39,8 @@ CASES = (
     Case("lattice_50", "dense_hexagons.toml", {"radius": 0.4, "n_robots": 50, "grid": 8}),
     Case("lattice_100", "dense_hexagons.toml", {"radius": 0.4, "n_robots": 100, "grid": 10}),
     Case("lattice_200", "dense_hexagons.toml", {"radius": 0.4, "n_robots": 200, "grid": 15}),
+    # 18 pieces, 4 walls, the walking user and dynamic attractors (paper Sec. IV-B4)
+    Case("clear_way_18", "clear_way.toml", {"attractors": "dynamic"}),
 )
 
 
@@ -51,13 +55,27 @@ def time_case(case: Case, method: str = "vpfm", steps: int = 300, seed: int = 0,
     ctrl.command(world, 0.0)  # loads compiled kernels
     times = np.empty(steps)
     solves: list[float] = []  # per robot solve times of controllers that report them
+    world.dt = sc.dt
+    guard = None  # with obstacles the episode's collision rule ends the timing (an overlapping
+    if world.n_obstacles:  # state is no state to time a controller on)
+        guard = CollisionWorld(world.polygons, walls=world.walls or None,
+                               user_radius=world.user.radius if world.user else None)
     for k in range(steps):
+        for proc in world.processes:  # the user's walk, moving attractors (untimed)
+            proc.before_command(world, k * sc.dt)
         t0 = time.perf_counter()
         cmd = ctrl.command(world, k * sc.dt)
         times[k] = time.perf_counter() - t0
         solves += [c["solve_s"] for c in cmd.info.solver_calls if "solve_s" in c]
         world.step(cmd.velocities, sc.dt)
-    row = {"case": case.name, "method": method, "n_robots": world.n, "steps": steps,
+        for proc in world.processes:
+            proc.after_step(world, (k + 1) * sc.dt)
+        if guard is not None:
+            guard.set_poses(world.poses, world.user.position if world.user else None)
+            if guard.any_collision():
+                times = times[:k + 1]
+                break
+    row = {"case": case.name, "method": method, "n_robots": world.n, "steps": len(times),
            "tpi_median_s": float(np.median(times)), "tpi_mean_s": float(times.mean()),
            "tpi_p95_s": float(np.percentile(times, 95))}
     if solves:
