@@ -110,3 +110,24 @@ def test_world_step_applies_external_velocity_and_hold_after_the_limits():
     assert np.allclose(w.poses[0, :2] - p0[0, :2], [0.06, 0.1])  # limited 0.6, plus the push
     assert np.allclose(w.poses[1], p0[1])  # held still
     assert np.allclose(w.poses[2, :2] - p0[2, :2], [0.03, 0.0])
+
+
+def test_user_pairs_are_the_exact_nearest_points_where_control_points_miss_an_edge():
+    from coord.sim.proximity import user_pairs
+
+    w = _world(walls=False, n=1)
+    w.poses[:] = (0.0, 0.0, 0.0)  # a regular pentagon; put the disc against an edge's middle
+    a, b = w.shapes.world_edges(w.poses)
+    mid = 0.75 * a[0, 1] + 0.25 * b[0, 1]  # a quarter along an edge: no control point there
+    e = (b[0, 1] - a[0, 1]) / np.hypot(*(b[0, 1] - a[0, 1]))
+    out = np.array([e[1], -e[0]])  # the edge's outward normal (CCW vertices)
+    w.user.position = mid + (w.user.radius + 0.01) * out
+    robot, d, p, q, n = user_pairs(w)
+    shape = posed_shapes(w.polygons, w.poses)[0]
+    disc = shapely.Point(w.user.position).buffer(w.user.radius, quad_segs=512)
+    assert robot.tolist() == [0]
+    assert d[0] == pytest.approx(shape.distance(disc), abs=1e-5)
+    assert d[0] == pytest.approx(0.01, abs=1e-9)
+    assert np.allclose(p[0], mid, atol=1e-9) and np.allclose(n[0], -out, atol=1e-9)
+    rows = sense(w)
+    assert rows.distance[rows.neighbor >= w.n].min() > d[0] + 0.01  # control points miss it

@@ -20,7 +20,13 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from coord.sim.geometry import candidate_pairs, outward_normal, point_to_polygon, transform
+from coord.sim.geometry import (
+    candidate_pairs,
+    closest_points,
+    outward_normal,
+    point_to_polygon,
+    transform,
+)
 from coord.sim.world import World
 
 
@@ -162,3 +168,24 @@ def point_pairs(prox: Proximity) -> tuple[np.ndarray, np.ndarray, np.ndarray, np
         own = prox.points[prox.point[r]]
     return (np.r_[robot, nbr], np.r_[nbr, robot], np.r_[dist, dist], np.vstack([own, closest]),
             np.vstack([closest, own]))
+
+
+def user_pairs(world: World) -> tuple[np.ndarray, ...]:
+    """The exact nearest pair of every robot and the user's disc, for robots whose boundary is
+    within their sensing radius of it: (robot, signed distance |p - c| - radius, p on the
+    robot's boundary, q on the circle, unit normal from q toward p). The control-point rows of
+    `sense` miss a disc touching an edge between control points; this pair does not."""
+    user = world.user
+    if user is None:
+        e = np.empty(0)
+        return (e.astype(np.int64), e, np.empty((0, 2)), np.empty((0, 2)), np.empty((0, 2)))
+    c = np.asarray(user.position, float)
+    ea, eb = world.shapes.world_edges(world.poses)
+    q = closest_points(np.tile(c, (world.n, 1)), np.arange(world.n), ea, eb)
+    rel = q.closest - c
+    norm = np.hypot(rel[:, 0], rel[:, 1])
+    normal = np.where(norm[:, None] > 1e-12, rel / np.maximum(norm, 1e-12)[:, None], [1.0, 0.0])
+    d = np.where(q.inside, -q.distance, norm) - user.radius  # centre inside: overlapping
+    keep = np.flatnonzero(d <= world.sensing_radius)
+    return (keep.astype(np.int64), d[keep], q.closest[keep],
+            c + user.radius * normal[keep], normal[keep])

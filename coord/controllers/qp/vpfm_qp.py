@@ -15,7 +15,8 @@ h_{t+1} >= (1 - alpha) h_t to first order. The neighbour's velocity v_k is taken
 (its last command). Distances and nearest points come from the control-point rows (exact
 for polygons, whose vertices are control points; checked against FCL in the tests); walls and
 the user from the obstacle rows of `sense` (a control point against the obstacle's boundary,
-the obstacle's velocity from `obstacle_point_velocity`). The slack keeps every problem feasible; a robot whose solver fails stops.
+the obstacle's velocity from `obstacle_point_velocity`), and the exact robot-user pair of
+`user_pairs` (a disc can touch an edge between control points). The slack keeps every problem feasible; a robot whose solver fails stops.
 With every constraint off the QP is the paper's least squares and reproduces `vpfm`.
 
 Back-ends get the same QP in better-scaled variables x = T x' (`solvers.transform`; rows,
@@ -36,7 +37,13 @@ import numpy as np
 from coord.controllers.base import Command, StepInfo, register
 from coord.controllers.ds.fields import wls_system
 from coord.controllers.ds.vpfm import VPFM, VPFMConfig
-from coord.sim.proximity import Proximity, obstacle_point_velocity, point_pairs, sense
+from coord.sim.proximity import (
+    Proximity,
+    obstacle_point_velocity,
+    point_pairs,
+    sense,
+    user_pairs,
+)
 from coord.sim.world import World, limit_speed
 
 CONE_BACKENDS = ("clarabel", "cvxpy-clarabel")
@@ -242,9 +249,18 @@ class VPFMQP(VPFM):
             i, d = np.r_[i, prox.robot[obst]], np.r_[d, prox.distance[obst]]
             p_i, p_k = np.vstack([p_i, prox.points[prox.point[obst]]]), np.vstack([p_k, c])
             v_k, p_ref = np.vstack([v_k, v_o]), np.vstack([p_ref, c])  # no rotation about c
+        u_i, u_d, u_p, u_q, u_n = user_pairs(world)  # exact robot-disc pairs (edge contact)
+        if len(u_i):
+            i, d = np.r_[i, u_i], np.r_[d, u_d]
+            p_i, p_k = np.vstack([p_i, u_p]), np.vstack([p_k, u_q])
+            v_u = np.zeros((len(u_i), 3))
+            v_u[:, :2] = world.user.velocity
+            v_k, p_ref = np.vstack([v_k, v_u]), np.vstack([p_ref, u_q])
         n = (p_i - p_k) / np.maximum(d, 1e-12)[:, None]
-        if len(obst):
-            n[len(n) - len(obst):] = prox.normal[obst]  # outward, also for a signed user d
+        if len(obst):  # outward, also for a signed user d
+            n[len(n) - len(obst) - len(u_i):len(n) - len(u_i)] = prox.normal[obst]
+        if len(u_i):
+            n[len(n) - len(u_i):] = u_n
         r = p_i - world.poses[i, :2]
         v_pk = v_k[:, :2] + v_k[:, 2:3] * np.stack([-(p_k - p_ref)[:, 1], (p_k - p_ref)[:, 0]], 1)
         decay = self.cfg.alpha * (d - self.cfg.d_safe) / world.dt
