@@ -177,3 +177,17 @@ def test_missing_paper_tables(tmp_path: Path) -> None:
     with pytest.raises(CoordError) as err:
         load_paper_tables(tmp_path / "nope.toml")
     assert err.value.file == str(tmp_path / "nope.toml")
+
+
+def test_table5_rows_are_the_use_case_of_the_runs_parameters(paper: dict) -> None:
+    recs = [_rec("converged", 100), _rec("collision", 40)]
+    groups = group_records(_rows("vpfm", {"layout": "random", "disturbances": "random"}, recs)
+                           + _rows("vpfm", {"layout": "random", "disturbances": "none"}, recs)
+                           + _rows("vpfm", {"attractors": "dynamic"}, recs[:1]))
+    md = markdown_table("table5", groups, paper, date="x")
+    head = next(ln for ln in md.splitlines() if ln.startswith("| Use case"))
+    assert head.endswith("| SCR [%] | TPI [s] |")  # the paper's columns
+    lines = [ln for ln in md.splitlines() if ln.startswith("| room") or ln.startswith("| clear")]
+    assert [ln.split(" | ")[0] for ln in lines] == [
+        "| room_reconfiguration", "| room_reconfiguration_disturbed", "| clearing_the_way"]
+    assert "| 50 [9-91] (100) |" in lines[1] and "| 100 [21-100] (100) |" in lines[2]

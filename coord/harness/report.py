@@ -30,9 +30,7 @@ KEY_PARAMS = {"radius_m": "radius", "density_pct": "density"}
 RATES = ("scr", "rcr", "coll", "dead")
 STATS = ("t_conv", "dist_ratio", "tpi")
 _ROBOT_COLS = ("rcr", "scr", "coll", "dead", *STATS)
-COLUMNS = {"table1": ("scr", "coll", "dead", *STATS), "table2": _ROBOT_COLS, "table3": _ROBOT_COLS,
-           "table4": ("scr", "coll", "dead", "t_conv", "tpi"),
-           "table5": ("scr", "coll", "dead", "t_conv", "tpi")}
+COLUMNS = {"table1": ("scr", "coll", "dead", *STATS), "table2": _ROBOT_COLS, "table3": _ROBOT_COLS}
 HEADERS = {"scr": "SCR [%]", "rcr": "RCR [%]", "coll": "Coll. [%]", "dead": "Dead. [%]",
            "t_conv": "T_conv [s]", "dist_ratio": "Dist. ratio [%]", "tpi": "TPI [s]",
            "radius_m": "Radius [m]", "density_pct": "Density [%]", "attractors": "Attractors",
