@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import shapely
+import shapely.ops
 
 from coord.sim.geometry import rectangle, regular_polygon
 from coord.sim.proximity import obstacle_point_velocity, point_pairs, sense
@@ -69,6 +70,11 @@ def test_obstacle_rows_against_shapely():
             d = np.hypot(*(x - w.user.position)) - w.user.radius
             assert prox.distance[row] == pytest.approx(d, abs=1e-12)
             assert disc.exterior.distance(shapely.Point(x)) == pytest.approx(abs(d), abs=1e-4)
+            near = shapely.ops.nearest_points(disc.exterior, shapely.Point(x))[0]
+            assert np.allclose(prox.closest[row], [near.x, near.y], atol=2e-3)
+        if prox.distance[row] > 1e-9:  # from the closest point toward the control point
+            gap = x - prox.closest[row]
+            assert np.allclose(prox.normal[row], gap / np.hypot(*gap), atol=1e-9)
         n = prox.normal[row]
         assert np.hypot(*n) == pytest.approx(1.0)
         # outward: a small step along n leaves the obstacle (moves away from it)
