@@ -188,3 +188,15 @@ def test_the_animation_has_the_expected_number_of_frames(tmp_path):
         assert im.size == size  # a fixed figure size
     steps = frame_steps(1601, 300)
     assert len(steps) == 300 and steps[0] == 0 and steps[-1] == 1600
+
+
+def test_cli_run_with_json_and_animate(tmp_path, capsys):
+    import json
+
+    gif = tmp_path / "room.gif"
+    args = ["run", str(ROOM), "--method", "vpfm", "--seed", "3", "--set", "layout=random",
+            "--set", "disturbances=random", "--set", "t_max=2.0", "--json", "--animate", str(gif)]
+    assert main(args) == 0
+    rec = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert rec["collided_with"] is None and len(rec["disturbances"]) == 3
+    assert gif.stat().st_size > 0

@@ -128,7 +128,7 @@ def test_user_pairs_are_the_exact_nearest_points_where_control_points_miss_an_ed
     e = (b[0, 1] - a[0, 1]) / np.hypot(*(b[0, 1] - a[0, 1]))
     out = np.array([e[1], -e[0]])  # the edge's outward normal (CCW vertices)
     w.user.position = mid + (w.user.radius + 0.01) * out
-    robot, d, p, q, n = user_pairs(w)
+    robot, d, p, _q, n = user_pairs(w)
     shape = posed_shapes(w.polygons, w.poses)[0]
     disc = shapely.Point(w.user.position).buffer(w.user.radius, quad_segs=512)
     assert robot.tolist() == [0]

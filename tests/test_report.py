@@ -187,7 +187,7 @@ def test_table5_rows_are_the_use_case_of_the_runs_parameters(paper: dict) -> Non
     md = markdown_table("table5", groups, paper, date="x")
     head = next(ln for ln in md.splitlines() if ln.startswith("| Use case"))
     assert head.endswith("| SCR [%] | TPI [s] |")  # the paper's columns
-    lines = [ln for ln in md.splitlines() if ln.startswith("| room") or ln.startswith("| clear")]
+    lines = [ln for ln in md.splitlines() if ln.startswith(("| room", "| clear"))]
     assert [ln.split(" | ")[0] for ln in lines] == [
         "| room_reconfiguration", "| room_reconfiguration_disturbed", "| clearing_the_way"]
     assert "| 50 [9-91] (100) |" in lines[1] and "| 100 [21-100] (100) |" in lines[2]

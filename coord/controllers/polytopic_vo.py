@@ -319,7 +319,7 @@ class PolytopicVO:
             vel.append(np.asarray(world.user.velocity, float))
         bodies = [_convex(b) for b in bodies]
         m = max(verts.shape[1], max(len(b) for b in bodies))
-        pad = lambda v: np.vstack([v, np.repeat(v[:1], m - len(v), 0)])  # noqa: E731
+        pad = lambda v: np.vstack([v, np.repeat(v[:1], m - len(v), 0)])
         allv = np.stack([pad(v) for v in verts] + [pad(b) for b in bodies])
         nv = np.r_[self.nv, [len(b) for b in bodies]].astype(np.int64)
         prox = sense(world)
