@@ -95,7 +95,6 @@ class DynamicAttractors(Process):
         cross = vhat[0] * d[:, 1] - vhat[1] * d[:, 0]  # signed sideways offset of the goal
         gap = np.abs(cross) - (self.half_side + radius + cfg.margin)
         avoid = ~park & (gap < 0)
-        ~park & ~avoid
         new = avoid & (self.state != State.AVOIDING)
         perp = np.array([-vhat[1], vhat[0]])  # left of the user's heading
         sign = np.where(cross >= 0, 1.0, -1.0)
