@@ -200,3 +200,11 @@ def test_cli_run_with_json_and_animate(tmp_path, capsys):
     rec = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert rec["collided_with"] is None and len(rec["disturbances"]) == 3
     assert gif.stat().st_size > 0
+
+
+def test_bench_has_the_clear_way_case():
+    from coord.harness import bench
+
+    (case,) = bench.select_cases(["clear_way_18"])
+    row = bench.time_case(case, "vpfm", steps=5)
+    assert row["n_robots"] == 18 and row["steps"] == 5 and row["tpi_median_s"] > 0
