@@ -44,6 +44,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="override a scenario key or a controller config key")
     r.add_argument("--json", action="store_true", help="print the record as JSON (last line)")
     r.add_argument("--plot", metavar="FILE", help="draw the trajectories into FILE (png/pdf/svg)")
+    r.add_argument("--animate", metavar="FILE.gif", help="write an animation of the episode")
 
     s = sub.add_parser("sweep", help="run (or resume) experiments into the results store")
     s.add_argument("experiments", nargs="+", help="experiment files (TOML)")
@@ -81,7 +82,7 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--method", action="append", help="controllers to time (default vpfm)")
     b.add_argument("--steps", type=int, default=300)
     b.add_argument("--case", action="append", help="cases to run (default: all; "
-                   "antipodal_10, hexagons_19, lattice_50, lattice_100, lattice_200)")
+                   "antipodal_10, hexagons_19, lattice_50, lattice_100, lattice_200, clear_way_18)")
     b.add_argument("--blocks", action="store_true",
                    help="the time each constraint block adds to vpfm_qp (interleaved)")
 
@@ -134,11 +135,14 @@ def _cmd_run(a: argparse.Namespace) -> int:
     ctrl = make_controller(a.method, ctrl_over, source="--set")  # validate before running
     for key, problem in getattr(ctrl.cfg, "check_scenario", lambda sc: ())(sc):
         raise CoordError(problem, file=a.scenario, field=f"--set {key}")
-    ep = run_episode(sc, a.method, a.seed, ctrl_over, keep_trajectory=bool(a.plot))
+    ep = run_episode(sc, a.method, a.seed, ctrl_over, keep_trajectory=bool(a.plot or a.animate))
     rec = ep.record
     if a.plot:
         from coord.harness.plots import plot_episode
         plot_episode(ep, a.plot)
+    if a.animate:
+        from coord.harness.animate import animate_episode
+        animate_episode(ep, a.animate)
     if a.json:
         print(json.dumps(rec))
     else:

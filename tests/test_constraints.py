@@ -237,8 +237,12 @@ def test_each_block_takes_only_its_own_rows_of_a_shared_proximity():
     got = {name: _block(name).rows(_ctx(w, prox)) for name in ("robots", "walls", "user")}
     assert len(got["walls"].lo) == 1 and got["walls"].a[0, 0] == 1.0
     assert got["walls"].lo[0] == pytest.approx(-0.5 * 0.48 / 0.1)
-    assert len(got["user"].lo) == 1 and got["user"].a[0, 1] == -1.0
+    # the user's own row (nearest first), then each robot's exact pair with the disc
+    from coord.sim.proximity import user_pairs
+    assert len(got["user"].lo) == 1 + len(user_pairs(w)[0]) == 3
+    assert got["user"].a[0, 1] == -1.0
     assert got["user"].lo[0] == pytest.approx(1.0 - 0.5 * 0.38 / 0.1)  # n . v_u = 1
+    assert got["user"].lo[1] == pytest.approx(1.0 - 0.5 * (0.7 - 0.02) / 0.1)  # |p - c| - r
     assert set(got["robots"].owner) == {0, 1} and len(got["robots"].lo) == 2  # both ways
 
 

@@ -35,11 +35,12 @@ def limit_acceleration(xi: np.ndarray, previous: np.ndarray, dv_max: float,
 
 @dataclass
 class UserDisc:
-    """A circular, non-reactive user (paper Sec. IV-B4), moved by the simulator."""
+    """The user (paper Sec. III-A): a circle-shaped, dynamic, non-reactive obstacle whose
+    external state every robot senses. The simulator, not a controller, moves it."""
 
-    radius: float
-    position: np.ndarray  # (2,) world frame [m]
-    velocity: np.ndarray  # (2,) world frame [m/s]
+    radius: float          # [m]
+    position: np.ndarray   # (2,) world frame [m]
+    velocity: np.ndarray   # (2,) world frame [m/s]
 
 
 def limit_excess(command: np.ndarray, executed: np.ndarray) -> np.ndarray:
@@ -72,9 +73,16 @@ class World:
     dt: float | None = None      # control period [s], set by the simulation
     accel_max: float = np.inf    # linear acceleration limit [m/s^2] (inf: none)
     alpha_max: float = np.inf    # angular acceleration limit [rad/s^2] (inf: none)
-    user: UserDisc | None = None  # a moving disc, where the scenario has one
-    workspace: tuple[float, float, float, float] | None = None  # the room's inner rectangle
-    # (x_min, x_max, y_min, y_max), where the scenario has one (its walls lie outside it)
+    user: UserDisc | None = None  # the user, moved by the simulator (obstacle len(walls))
+    workspace: tuple[float, float, float, float] | None = None  # room x0, x1, y0, y1 [m]
+    # What the DS methods take for an obstacle in (9)-(12) (`coord.controllers.ds.kernel`):
+    # its buffer b_k [m] (None: the robots' largest buffer).
+    wall_buffer: float | None = None
+    user_buffer: float | None = None
+    user_goal: np.ndarray | None = None  # (2,) where the user walks to (its d_hat in (11)(12))
+    # what the simulator applies each step (`coord.sim.process`): the user's walk, moving
+    # attractors, disturbances; controllers never call these
+    processes: list = field(default_factory=list)
 
     def __post_init__(self) -> None:
         n = len(self.polygons)
@@ -95,7 +103,7 @@ class World:
 
     @property
     def n_obstacles(self) -> int:
-        """Walls, then the user: obstacle j is wall j for j < len(walls), the user after them."""
+        """Walls, then the user: obstacle j is wall j for j < len(walls), the user after."""
         return len(self.walls) + (self.user is not None)
 
     def control_world(self, poses: np.ndarray | None = None) -> np.ndarray:
@@ -121,15 +129,22 @@ class World:
         """Speed limits: linear speed beyond v_max scaled back to v_max, |omega| clipped."""
         return limit_speed(command, self.v_max, self.omega_max)
 
-    def step(self, command: np.ndarray, dt: float) -> np.ndarray:
+    def step(self, command: np.ndarray, dt: float, external: np.ndarray | None = None,
+             hold: np.ndarray | None = None) -> np.ndarray:
         """Apply the command to all robots at once (Euler) after the speed limits and then the
         acceleration limits (relative to the current velocities); returns the distance moved.
         `last_limit_excess` (N,) keeps how much the limits changed each robot's command
-        (`limit_excess`)."""
+        (`limit_excess`). Disturbances (applied by the simulator): `external` (N, 3) velocities
+        added after the limits, `hold` (N,) robots held still; the velocities become the actual
+        motion."""
         command = np.asarray(command, dtype=float)
         self.velocities = limit_acceleration(self.saturate(command), self.velocities,
                                              self.accel_max * dt, self.alpha_max * dt)
         self.last_limit_excess = limit_excess(command, self.velocities)
+        if external is not None:
+            self.velocities = self.velocities + external
+        if hold is not None:
+            self.velocities = np.where(np.asarray(hold, bool)[:, None], 0.0, self.velocities)
         delta = dt * self.velocities
         self.poses = self.poses + delta
         self.poses[:, 2] = wrap_angle(self.poses[:, 2])

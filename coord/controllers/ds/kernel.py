@@ -32,6 +32,7 @@ from coord.controllers.ds.fields import (
     rigid_velocity,
     safety_gain,
 )
+from coord.controllers.ds.obstacles import with_obstacles
 from coord.sim.proximity import Proximity
 from coord.sim.world import World
 
@@ -90,15 +91,18 @@ def point_velocities(world: World, prox: Proximity, attractors: np.ndarray,
     f_max = world.v_max[world.control_owner] if sw.saturate_attraction else np.full(
         len(prox.points), np.inf)
     v_push = world.v_max[world.control_owner]  # the emergency push's speed
+    poses, vel, buffer, r_sen = world.poses, world.velocities, world.buffer, world.sensing_radius
+    if world.n_obstacles:
+        poses, vel, buffer, r_sen, d_hat = with_obstacles(world, d_hat)
     return _KERNEL(prox.points, attractors, f_max, prox.point, prox.robot, prox.neighbor,
-                   prox.distance, prox.normal, world.poses, world.velocities, world.buffer,
-                   world.sensing_radius, d_hat, v_push, *sw)
+                   prox.distance, prox.normal, poses, vel, buffer, r_sen, d_hat, v_push, world.n,
+                   *sw)
 
 
 @numba.njit(nogil=True)  # not cached itself: compiled into the stamped entry point below
 def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, vel, buffer, r_sen,
-            d_hat, v_push, modulation, repulsion, distance, c_n, c_e, beta, no_tail_effect,
-            cutoff, radial_basis, neighbor_velocity, combine, repulsion_from,
+            d_hat, v_push, n_robots, modulation, repulsion, distance, c_n, c_e, beta,
+            no_tail_effect, cutoff, radial_basis, neighbor_velocity, combine, repulsion_from,
             saturate_attraction, gamma_crit_lo, gamma_crit_hi,
             emergency_gamma):  # pragma: no cover
     n_pts = points.shape[0]
@@ -136,8 +140,8 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
             if neighbor_velocity == NBR_APPROACHING_NORMAL:
                 s = max(ux * nx + uy * ny, 0.0)
                 ux, uy = s * nx, s * ny
-            elif neighbor_velocity == NBR_NONE:
-                ux, uy = 0.0, 0.0
+            elif neighbor_velocity == NBR_NONE and k < n_robots:
+                ux, uy = 0.0, 0.0  # obstacles keep their velocity (walls: 0; the user: its)
             elif neighbor_velocity == NBR_CODE:
                 ux, uy = shared[p, 0], shared[p, 1]
             lam_n, lam_e = eigenvalues(g, c_n, c_e)  # (6)
@@ -174,7 +178,7 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
     xdot = np.empty((n_pts, 2))
     if combine == COMBINE_PRODUCT:
         _product_modulation(f, points, point, nbr, gam, normal, poses, vel, c_n, c_e,
-                            neighbor_velocity, cutoff, modulation, acc)
+                            neighbor_velocity, cutoff, modulation, acc, n_robots)
     for p in range(n_pts):
         vx, vy = f[p, 0], f[p, 1]
         if w_sum[p] > 0.0:
@@ -264,7 +268,8 @@ def _code_velocity(points, point, nbr, gam, w_row, normal, poses, vel, cutoff,
 
 @numba.njit(nogil=True)  # compiled only into the stamped entry point
 def _product_modulation(f, points, point, nbr, gam, normal, poses, vel, c_n, c_e,
-                        neighbor_velocity, cutoff, modulation, out):  # pragma: no cover
+                        neighbor_velocity, cutoff, modulation, out,
+                        n_robots):  # pragma: no cover
     """Ref. [23]'s combination: v = prod_k M_k (f - u) + u, each M_k with eigenvalues
     1 -+ w_k c / Gamma_k (6) and the weights of `obstacle_weights`; u is the weighted mean of
     the neighbours' point velocities (zero for static neighbours). Writes v into out[:, :2]."""
@@ -288,9 +293,9 @@ def _product_modulation(f, points, point, nbr, gam, normal, poses, vel, c_n, c_e
         rows, g = rows[keep], g[keep]
         w = obstacle_weights(g)
         ux, uy = 0.0, 0.0
-        if neighbor_velocity != NBR_NONE:
-            for j in range(len(rows)):
-                k = nbr[rows[j]]
+        for j in range(len(rows)):
+            k = nbr[rows[j]]
+            if neighbor_velocity != NBR_NONE or k >= n_robots:  # obstacles: their velocity
                 vx, vy = rigid_velocity(vel[k, 0], vel[k, 1], vel[k, 2],
                                         points[p, 0] - poses[k, 0], points[p, 1] - poses[k, 1])
                 ux, uy = ux + w[j] * vx / w.sum(), uy + w[j] * vy / w.sum()
@@ -309,16 +314,16 @@ def _stamped_entry(stamp: str):
 
     @numba.njit(cache=True, nogil=True)
     def kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, vel, buffer,
-               r_sen, d_hat, v_push, modulation, repulsion, distance, c_n, c_e, beta,
+               r_sen, d_hat, v_push, n_robots, modulation, repulsion, distance, c_n, c_e, beta,
                no_tail_effect, cutoff, radial_basis, neighbor_velocity, combine, repulsion_from,
                saturate_attraction, gamma_crit_lo, gamma_crit_hi,
                emergency_gamma):  # pragma: no cover
         stamp  # noqa: B018 - a closure variable, so part of numba's cache key
         return _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, vel,
-                       buffer, r_sen, d_hat, v_push, modulation, repulsion, distance, c_n, c_e,
-                       beta, no_tail_effect, cutoff, radial_basis, neighbor_velocity, combine,
-                       repulsion_from, saturate_attraction, gamma_crit_lo, gamma_crit_hi,
-                       emergency_gamma)
+                       buffer, r_sen, d_hat, v_push, n_robots, modulation, repulsion, distance,
+                       c_n, c_e, beta, no_tail_effect, cutoff, radial_basis, neighbor_velocity,
+                       combine, repulsion_from, saturate_attraction, gamma_crit_lo,
+                       gamma_crit_hi, emergency_gamma)
 
     return kernel
 
