@@ -47,3 +47,42 @@ def test_no_project_file_cites_material_outside_the_repository():
     hits = [f for f in files if (ROOT / f).is_file() and not f.endswith((".db", ".png"))
             and needle in (ROOT / f).read_text(errors="ignore")]
     assert hits == []
+
+
+def test_the_constraint_block_of_the_docs_works_as_shown():
+    """The complete block in coord/controllers/qp/constraints/README.md, registered as a
+    module of its own would be, bounds the sideways speed of every robot's command."""
+    import re
+
+    import numpy as np
+
+    from coord.controllers import make_controller
+    from coord.controllers.qp import constraints
+    from coord.sim import scenarios
+
+    text = (ROOT / "coord/controllers/qp/constraints/README.md").read_text(encoding="utf-8")
+    code = re.search(r"```python\n(.*?)```", text, re.S).group(1)
+    entry = re.search(r'\{name = "lateral", v_side = ([0-9.]+)\}', text)
+    if "lateral" not in constraints.known():  # what importing the block's own module does
+        import sys
+        import types
+
+        module = types.ModuleType("lateral_block")
+        sys.modules[module.__name__] = module
+        exec(compile(code, "lateral.py", "exec"), module.__dict__)
+    v_side = float(entry.group(1))
+    sc = scenarios.load(ROOT / "scenarios/antipodal.toml", {"radius": 0.5})
+    world = scenarios.build(sc, np.random.default_rng(0))
+    world.dt = sc.dt
+    ctrl = make_controller("vpfm_qp", {"constraints": [
+        "robots", "omega", "speed", {"name": "lateral", "v_side": v_side}]})
+    ctrl.reset(world, np.random.default_rng(0))
+    free = make_controller("vpfm_qp")
+    free.reset(world, np.random.default_rng(0))
+    phi = world.poses[:, 2]
+
+    def side(v):
+        return np.abs(-np.sin(phi) * v[:, 0] + np.cos(phi) * v[:, 1])
+
+    assert side(ctrl.command(world, 0.0).velocities).max() <= v_side + 1e-6
+    assert side(free.command(world, 0.0).velocities).max() > 2 * v_side  # the block binds

@@ -25,7 +25,7 @@ from typing import Any
 from coord.errors import CoordError
 from coord.harness.episodes import Job, Resolver, Task
 from coord.harness.store import TABLE, ResultStore, canonical_params, is_legacy, table_info
-from coord.harness.sweep import Experiment, grid_points, load_experiment, run_seed
+from coord.harness.sweep import Experiment, jobs, load_experiment, run_seed
 
 TIMING = ("tpi_s", "tpi_std_s")
 SOLVER_TIMING = ("build_s", "solve_median_s", "solve_p95_s", "solve_max_s")
@@ -37,6 +37,12 @@ def untimed(record: dict[str, Any]) -> dict[str, Any]:
     if isinstance(out.get("solver"), dict):
         out["solver"] = {k: v for k, v in out["solver"].items() if k not in SOLVER_TIMING}
     return out
+
+
+def same_record(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    """Whether two untimed records agree on every field both have (a field a later version of
+    the record format added is not a difference)."""
+    return all(a[k] == b[k] for k in a.keys() & b.keys())
 
 
 @dataclass
@@ -74,13 +80,10 @@ def _claims(experiments: list[tuple[Experiment, Path]]
     """(name, method, params) -> the experiments and job templates (run 0) answering to it."""
     out: dict[tuple[str, str, str], list[tuple[Experiment, Job]]] = {}
     for exp, scenario_path in experiments:
-        for method in exp.methods:
-            for point in grid_points(exp):
-                job = Job(exp.name, exp.table_id, str(scenario_path), point, method,
-                          exp.method_params.get(method, {}), 0, run_seed(exp.seed, 0))
-                for name in {exp.name, exp.table_id}:
-                    out.setdefault((name, method, canonical_params(job.params)), []).append(
-                        (exp, job))
+        for job in jobs(exp, scenario_path, runs=1):  # presets expanded, as a sweep stores them
+            for name in {exp.name, exp.table_id}:
+                out.setdefault((name, job.method,
+                                canonical_params(job.params)), []).append((exp, job))
     return out
 
 
@@ -129,7 +132,7 @@ def migrate(source: str | Path, experiment_files: list[str], into: str | Path | 
         seen = {r["key"]: untimed(r["record"]) for r in store.records()}
         for row, job, task in out:
             record = untimed(json.loads(row["record"]))
-            if seen.setdefault(task.key, record) != record:
+            if not same_record(seen.setdefault(task.key, record), record):
                 report.problems.append(f"{row['experiment']} {row['method']} {row['params']} "
                                        f"run {row['run']}: its key {task.key[:12]} has a "
                                        f"different record in {target if into else source}")
