@@ -135,3 +135,18 @@ def test_presets_refuse_a_duplicate_name():
     with pytest.raises(ValueError, match="already registered"):
         presets.register(presets.Preset("public_code", "again", {}))
     assert np.isfinite(presets.expand("vpf", {"preset": "public_code"})[1]["accel_max"])
+
+
+def test_a_label_names_a_preset_its_explicit_keys_spell_out(tmp_path):
+    """Rows stored with the preset's keys written out (before presets existed) are labelled by
+    the preset, and a key they depart from it in is named with its value."""
+    ctrl, scen = presets.expand("dsm", {presets.PRESET_KEY: "public_code"})
+    explicit = {**scen, **{f"dsm.{k}": v for k, v in presets.strip(ctrl).items()
+                           if k != "emergency_gamma"}}
+    config = {**presets.strip(ctrl), "emergency_gamma": None}
+    group = {"method": "dsm", "params": explicit, "agg": {"n": 0},
+             "settings": {"method": "dsm", "scenario": scen, "config": config}}
+    other = {**group, "params": {}, "settings": {"method": "dsm", "scenario": {}, "config": {}}}
+    md = report.markdown_table("tiny", [group, other], {})
+    line = next(x for x in md.splitlines() if "preset" in x)
+    assert "DSM (preset=public_code, emergency_gamma=off)" in line

@@ -249,33 +249,48 @@ def _entries(groups: list[dict[str, Any]], rows: list[dict[str, Any]], key: str 
     return [e for _, e in sorted(enumerate(out + extra), key=rank)]
 
 
-def _preset_keys(params: dict[str, Any], method: str) -> set[str]:
-    """The stored keys whose values are those of the group's preset (named instead)."""
+def _preset_of(group: dict[str, Any], method: str) -> tuple[str | None, set[str], dict]:
+    """The preset a group ran under, named in its params or recognised in its resolved
+    settings (at least half of the preset's values held): (name, the stored keys it covers,
+    the preset's keys the group departs from -> the group's value)."""
     from coord import presets
 
-    name = params.get(f"{method}.{presets.PRESET_KEY}")
-    if name not in presets.for_method(method):
-        return set()
-    ctrl, scen = presets.expand(method, {presets.PRESET_KEY: name})
-    same = {f"{method}.{k}" for k, v in ctrl.items() if k != presets.PRESET_KEY
-            and _same(params.get(f"{method}.{k}"), v)}
-    return same | {k for k, v in scen.items() if _same(params.get(k), v)}
+    params, settings = group["params"], group.get("settings") or {}
+    named = params.get(f"{method}.{presets.PRESET_KEY}")
+    candidates = [named] if named in presets.for_method(method) else (
+        [] if named is not None else presets.for_method(method))
+    for name in candidates:
+        ctrl, scen = presets.expand(method, {presets.PRESET_KEY: name})
+        ctrl = presets.strip(ctrl)
+        have_c, have_s = settings.get("config", {}), settings.get("scenario", {})
+        want = {**{f"{method}.{k}": (v, have_c.get(k, params.get(f"{method}.{k}")))
+                   for k, v in ctrl.items()},
+                **{k: (v, have_s.get(k, params.get(k))) for k, v in scen.items()}}
+        held = {k for k, (v, got) in want.items() if _same(got, v)}
+        if name == named or 2 * len(held) >= len(want):
+            return name, held, {k: got for k, (v, got) in want.items() if k not in held}
+    return None, set(), {}
 
 
 def _label(group: dict[str, Any] | None, method: str, key: str | None, dup: bool) -> str:
+    from coord import presets
+
     name = method_display(method)
     if not dup or group is None:
         return name
-    skip = {key, KEY_PARAMS.get(key or "", "")}
+    skip = {key, KEY_PARAMS.get(key or "", ""), f"{method}.{presets.PRESET_KEY}"}
     prefix = f"{method}."  # controller keys: the method is already named
-    skip |= _preset_keys(group["params"], method)  # a preset is named, not its keys
+    preset, held, departs = _preset_of(group, method)  # a preset is named, not its keys
+    skip |= held
+    shown = {**{k: v for k, v in group["params"].items() if k not in skip}, **departs}
 
     def item(k: str, v: Any) -> str:
         short = k.removeprefix(prefix)
         k = short if short not in group["params"] else k  # a scenario key of the same name
-        return k if v is True else f"{k}={v}"
+        return k if v is True else f"{k}=off" if v is None else f"{k}={v}"
 
-    extras = ", ".join(item(k, v) for k, v in sorted(group["params"].items()) if k not in skip)
+    extras = ", ".join(([f"preset={preset}"] if preset else [])
+                       + [item(k, v) for k, v in sorted(shown.items())])
     return f"{name} ({extras})" if extras else name
 
 
