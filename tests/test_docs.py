@@ -49,7 +49,7 @@ def test_no_project_file_cites_material_outside_the_repository():
     assert hits == []
 
 
-def test_the_constraint_block_of_the_docs_works_as_shown():
+def test_the_constraint_block_of_the_docs_works_as_shown(tmp_path):
     """The complete block in coord/controllers/qp/constraints/README.md, registered as a
     module of its own would be, bounds the sideways speed of every robot's command."""
     import re
@@ -61,15 +61,17 @@ def test_the_constraint_block_of_the_docs_works_as_shown():
     from coord.sim import scenarios
 
     text = (ROOT / "coord/controllers/qp/constraints/README.md").read_text(encoding="utf-8")
-    code = re.search(r"```python\n(.*?)```", text, re.S).group(1)
+    code = re.search(r"```python\n(.*?)```", text, re.DOTALL).group(1)
     entry = re.search(r'\{name = "lateral", v_side = ([0-9.]+)\}', text)
-    if "lateral" not in constraints.known():  # what importing the block's own module does
+    if "lateral" not in constraints.known():  # the block as a module file of its own
+        import importlib.util
         import sys
-        import types
 
-        module = types.ModuleType("lateral_block")
-        sys.modules[module.__name__] = module
-        exec(compile(code, "lateral.py", "exec"), module.__dict__)
+        (tmp_path / "lateral.py").write_text(code, encoding="utf-8")
+        spec = importlib.util.spec_from_file_location("lateral_block", tmp_path / "lateral.py")
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = module
+        spec.loader.exec_module(module)
     v_side = float(entry.group(1))
     sc = scenarios.load(ROOT / "scenarios/antipodal.toml", {"radius": 0.5})
     world = scenarios.build(sc, np.random.default_rng(0))
