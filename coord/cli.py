@@ -64,10 +64,14 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--case", action="append", help="cases to run (default: all; "
                    "antipodal_10, hexagons_19, lattice_50, lattice_100, lattice_200)")
 
-    f = sub.add_parser("profile", help="every QP back-end on the same recorded VPFM-QP problems")
+    f = sub.add_parser("profile", help="every QP back-end on the same recorded VPFM-QP problems"
+                       " (--controller cbf_mpc: every NLP back-end on recorded CBF-MPC NLPs)")
     f.add_argument("--json", action="store_true", help="one JSON object per back-end and line")
     f.add_argument("--backend", action="append", help="back-ends to run (default: all)")
-    f.add_argument("--steps", type=int, default=40, help="episode steps recorded (19 QPs each)")
+    f.add_argument("--steps", type=int, help="episode steps recorded (default 40: 19 QPs "
+                   "each; cbf_mpc: 60, every 6th step's 10 NLPs)")
+    f.add_argument("--controller", choices=["vpfm_qp", "cbf_mpc"], default="vpfm_qp",
+                   help="whose problems to profile (default vpfm_qp)")
     return p
 
 
@@ -194,8 +198,12 @@ def _cmd_bench(a: argparse.Namespace) -> int:
 
 
 def _cmd_profile(a: argparse.Namespace) -> int:
+    if a.controller == "cbf_mpc":
+        return _cmd_profile_nlp(a)
     import solvers
     from coord.harness import profile
+
+    a.steps = 40 if a.steps is None else a.steps
 
     for name in a.backend or []:
         if name not in solvers.available():
@@ -205,6 +213,21 @@ def _cmd_profile(a: argparse.Namespace) -> int:
         raise CoordError(f"--steps must be at least 1, got {a.steps}")
     _print_rows(profile.profile(a.backend, steps=a.steps), a.json,
                 profile.format_rows)
+    return 0
+
+
+def _cmd_profile_nlp(a: argparse.Namespace) -> int:
+    from coord.harness import profile_nlp
+
+    names = [v[0] for v in profile_nlp.VARIANTS]
+    for name in a.backend or []:
+        if name not in names:
+            raise CoordError(f"unknown NLP back-end {name!r} (available: {', '.join(names)})",
+                             field="--backend")
+    steps = 60 if a.steps is None else a.steps
+    if steps < 1:
+        raise CoordError(f"--steps must be at least 1, got {steps}")
+    _print_rows(profile_nlp.profile(a.backend, steps=steps), a.json, profile_nlp.format_rows)
     return 0
 
 

@@ -174,7 +174,7 @@ def test_failed_solves_brake_the_robot_and_the_run_goes_on(options):
     ({"w_pos": 0.0}, "w_pos"),
     ({"w_relax": -1.0}, "w_relax"),
     ({"dt": 0.0}, "dt"),
-    ({"solver": " "}, "solver"),
+    ({"nlp_solver": "no_such_nlp_solver"}, "nlp_solver"),
     ({"barrier": "yes"}, "barrier"),
     ({"dual_init": "zero"}, "dual_init"),
     ({"solver_options": 3}, "solver_options"),
@@ -186,13 +186,12 @@ def test_config_errors_name_the_field(overrides, field):
     assert err.value.field == field
 
 
-@pytest.mark.parametrize("overrides", [{"solver": "no_such_nlp_solver"},
-                                       {"solver_options": {"ipopt.no_such_option": 1}}])
+@pytest.mark.parametrize("overrides", [{"solver_options": {"ipopt.no_such_option": 1}}])
 def test_a_solver_that_cannot_be_built_is_a_coord_error(overrides):
     ctrl = make_controller("cbf_mpc", {**FAST, **overrides})
     with pytest.raises(CoordError) as err:
         ctrl.reset(_square_and_block(as_wall=True), np.random.default_rng(0))
-    assert err.value.field == "solver"
+    assert err.value.field == "nlp_solver"
 
 
 def test_registered():

@@ -51,17 +51,23 @@ def time_case(case: Case, method: str = "vpfm", steps: int = 300, seed: int = 0,
     ctrl.command(world, 0.0)  # loads compiled kernels
     times = np.empty(steps)
     solves: list[float] = []  # per robot solve times of controllers that report them
+    python: list[float] = []  # per robot time of the work around the solve, where reported
     for k in range(steps):
         t0 = time.perf_counter()
         cmd = ctrl.command(world, k * sc.dt)
         times[k] = time.perf_counter() - t0
         solves += [c["solve_s"] for c in cmd.info.solver_calls if "solve_s" in c]
+        python += [c["python_s"] for c in cmd.info.solver_calls if "python_s" in c]
         world.step(cmd.velocities, sc.dt)
     row = {"case": case.name, "method": method, "n_robots": world.n, "steps": steps,
            "tpi_median_s": float(np.median(times)), "tpi_mean_s": float(times.mean()),
            "tpi_p95_s": float(np.percentile(times, 95))}
     if solves:
         row["solve_median_s"] = float(np.median(solves))
+        row["solve_share"] = float(np.sum(solves) / times.sum())  # of the controller time
+    if python:
+        row["python_median_s"] = float(np.median(python))
+        row["python_share"] = float(np.sum(python) / times.sum())
     if case.name in PAPER_CODE_TPI and method in PAPER_CODE_METHODS:
         lo, hi = PAPER_CODE_TPI[case.name]
         row["speedup_vs_paper_code"] = [lo / row["tpi_median_s"], hi / row["tpi_median_s"]]
@@ -95,7 +101,10 @@ def format_rows(rows: list[dict[str, Any]]) -> str:
                      f"{1e3 * r['tpi_median_s'] / r['n_robots']:>10.4f}"
                      + (f"  {vs[0]:.0f}-{vs[1]:.0f}x faster" if vs else "")
                      + (f"  median solve per robot {1e3 * r['solve_median_s']:.1f} ms"
-                        if "solve_median_s" in r else ""))
+                        if "solve_median_s" in r else "")
+                     + (f" ({100 * r['solve_share']:.0f} % of the time in solves, "
+                        f"{100 * r['python_share']:.0f} % in the work around them)"
+                        if "python_share" in r else ""))
     if solve_note:
         lines.append("(median solve per robot: the median of the per-robot solver calls)")
     return "\n".join(lines)

@@ -32,18 +32,15 @@ import numpy as np
 
 from coord.controllers.base import Command, StepInfo, register
 from coord.controllers.cbf_mpc.dual import Piece, dual_distance
-from coord.controllers.cbf_mpc.nlp import (
-    CBFMPCConfig,
-    cached_problem,
-    rhs_terms,
-    run_solver,
-    shared_status,
-)
+from coord.controllers.cbf_mpc.nlp import CBFMPCConfig, cached_problem, rhs_terms
 from coord.sim.collision import convex_pieces
 from coord.sim.geometry import wrap_angle
 from coord.sim.world import World
 
 __all__ = ["CBFMPC", "CBFMPCConfig"]
+
+_BAR_LO = np.array([0.0, 0.0, 0.0, -np.inf])  # an active barrier set's 4 rows: hd - rhs >= 0,
+_BAR_HI = np.array([np.inf, 0.0, 0.0, 1.0])  # the two equalities, ||A^T lam||^2 <= 1
 
 
 def _pieces(vertices_list: list[np.ndarray]) -> list[Piece]:
@@ -84,6 +81,7 @@ class CBFMPC:
         self.u_prev = np.zeros((world.n, 3))
         self.dt, self.t_prev = cfg.dt, None
         self.solve_s: list[float] = []
+        self.record_args: list | None = None  # a list: every NLP's arguments are appended
 
     # --- sensing -------------------------------------------------------------------------
     def _pair(self, world: World, i: int, j: int, cache: dict) -> tuple:
@@ -150,39 +148,46 @@ class CBFMPC:
         return out
 
     # --- one robot -------------------------------------------------------------------------
+    def _guess(self, prob, i: int, pose: np.ndarray) -> tuple:
+        """Initial guess (x0, lam_x, lam_g) and the guess's path x_1..x_N (n, 3): the previous
+        solution shifted by one step, states rolled out from the current pose; cold: at rest."""
+        n, warm = prob.n, self.warm[i]
+        if warm is not None:
+            x0 = warm["x"][prob.shift_z]
+            lam_x, lam_g = warm["lam_x"][prob.shift_z], warm["lam_g"][prob.shift_g]
+        else:
+            x0, lam_x, lam_g = np.zeros(prob.nz), np.zeros(prob.nz), np.zeros(prob.ng)
+            x0[prob.w_idx] = 1.0
+        u = x0[prob.u_idx]
+        path = pose + self.dt * np.cumsum(u, axis=0)
+        if prob.x_idx is not None:  # X_k = (x_k, u_{k-1}): the dynamics rows hold
+            x0[prob.x_idx[0]] = np.concatenate([pose, self.u_prev[i]])
+            x0[prob.x_idx[1:]] = np.hstack([path, u])
+        return x0, lam_x, lam_g, path
+
     def _solve(self, world: World, i: int, cache: dict) -> tuple[np.ndarray, dict]:
         cfg, prob = self.cfg, self.problems[i]
         n, nc, mm = prob.n, prob.nc, prob.m_max
+        t_py = time.perf_counter()
         pose, target = world.poses[i], world.targets[i].copy()
         target[2] = pose[2] + float(wrap_angle(target[2] - pose[2]))
         par = np.zeros(prob.np_)
         par[:10] = [*pose, *target, *self.u_prev[i], self.dt]
         lbx, ubx = prob.lbx.copy(), prob.ubx.copy()
         vm, om = float(world.v_max[i]), float(world.omega_max[i])
-        lbx[:3 * n] = np.tile([-vm, -vm, -om], n)
-        ubx[:3 * n] = np.tile([vm, vm, om], n)
+        lbx[prob.u_idx], ubx[prob.u_idx] = [-vm, -vm, -om], [vm, vm, om]
         lbg, ubg = prob.lbg.copy(), prob.ubg.copy()
-        ubg[:n] = vm * vm
+        ubg[prob.speed_rows] = vm * vm
         warm = self.warm[i]
-        if warm is not None:
-            x0 = warm["x"][prob.shift_z]
-            lam_x, lam_g = warm["lam_x"][prob.shift_z], warm["lam_g"][prob.shift_g]
-            if prob.x_at is not None:  # states rolled out from the pose: dynamics rows hold
-                x0[prob.x_at:prob.x_at + 3 * n] = (
-                    pose + self.dt * np.cumsum(x0[:3 * n].reshape(n, 3), axis=0)).ravel()
-        else:
-            x0, lam_x, lam_g = np.zeros(prob.nz), np.zeros(prob.nz), np.zeros(prob.ng)
-            x0[prob.w_at:prob.w_at + nc] = 1.0
-            if prob.x_at is not None:
-                x0[prob.x_at:prob.x_at + 3 * n] = np.tile(pose, n)
+        x0, lam_x, lam_g, path = self._guess(prob, i, pose)
+        t_sel = time.perf_counter()
         slots = self._slots(world, i, cache)
+        t_sel = time.perf_counter() - t_sel
         owners = []
         predicted = cfg.dual_init == "predicted"
-        if prob.x_at is None:  # x_1..x_n of the initial guess
-            path = pose + self.dt * np.cumsum(x0[:3 * n].reshape(n, 3), axis=0)
-        else:
-            path = x0[prob.x_at:prob.x_at + 3 * n].reshape(n, 3)
         w_hi = np.full(nc, np.inf)  # the largest omega_k <= 1 keeping the guess feasible
+        gamma_k = cfg.gamma ** np.arange(1, nc + 1)
+        own = self.pieces[i]
         for s, slot in enumerate(slots):
             owners.append(None if slot is None else slot[-1])
             if slot is None:  # fixed at zero, free rows: no multipliers
@@ -196,60 +201,63 @@ class CBFMPC:
             par[b0:b0 + prob.slot_np] = np.concatenate([gm.ravel(), gv, opose, ovel, h0])
             fresh = warm is None or warm["owners"][s] != key
             for p in range(prob.npc):
+                pos, neg = rhs_terms(np, h0[p], cfg.margin)
                 for k in range(1, nc + 1):
                     ls, ms = prob.dual_index[s, p, k]
+                    mp = ms[:piece.m]
                     ubx[ls] = np.inf
-                    ubx[ms.start:ms.start + piece.m] = np.inf
+                    ubx[mp] = np.inf
                     r = prob.row_index[s, p, k]
-                    lbg[r:r + 4], ubg[r:r + 4] = [0, 0, 0, -np.inf], [np.inf, 0, 0, 1]
+                    lbg[r:r + 4], ubg[r:r + 4] = _BAR_LO, _BAR_HI
                     if fresh:
                         lam_x[ls], lam_x[ms], lam_g[r:r + 4] = 0.0, 0.0, 0.0
                     if predicted:  # the distance duals at the guess's step-k poses
-                        d, lam, mu = dual_distance(self.pieces[i][p], path[k - 1], piece,
+                        d, lam, mu = dual_distance(own[p], path[k - 1], piece,
                                                    opose + k * self.dt * ovel)
-                        pos, neg = rhs_terms(np, h0[p], cfg.margin)
-                        gap = d - cfg.margin - cfg.gamma ** k * neg
-                        base = cfg.gamma ** k * pos
+                        base = gamma_k[k - 1] * pos
                         if base > 0:
+                            gap = d - cfg.margin - gamma_k[k - 1] * neg
                             w_hi[k - 1] = min(w_hi[k - 1], max(gap, 0.0) / base)
                     elif fresh:  # the duals of the current distance
                         lam, mu = lam0[p], mu0[p]
                     else:
                         continue
                     x0[ls], x0[ms] = lam, 0.0
-                    x0[ms.start:ms.start + piece.m] = mu
+                    x0[mp] = mu
         if predicted:
-            x0[prob.w_at:prob.w_at + nc] = np.minimum(1.0, w_hi)
+            x0[prob.w_idx] = np.minimum(1.0, w_hi)
         x0 = np.clip(x0, lbx, ubx)
         self.last_args = {"x0": x0, "p": par, "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
+        if self.record_args is not None:
+            self.record_args.append((i, {k: v.copy() for k, v in self.last_args.items()}))
         t0, c0 = time.perf_counter(), time.process_time()
+        py_s = t0 - t_py
         attempts = ["warm", "cold"] if warm is not None and "warm" in prob.solvers else ["cold"]
         iters = 0
         for kind in attempts:
             extra = {"lam_x0": lam_x, "lam_g0": lam_g} if kind == "warm" else {}
-            ok, status, n_it, sol = run_solver(prob.solvers[kind], dict(self.last_args, **extra))
-            iters += n_it
-            if ok:
+            out = prob.backend.solve(prob.solvers[kind], dict(self.last_args, **extra), prob)
+            iters += out.iterations
+            if out.ok:
                 break
         solve_s, cpu_s = time.perf_counter() - t0, time.process_time() - c0
         self.solve_s.append(solve_s)
-        call = {"robot": i, "status": shared_status(ok, status), "return_status": status,
-                "success": ok, "build_s": self.pending_build[i], "solve_s": solve_s,
-                "cpu_s": cpu_s, "iterations": iters,
+        call = {"robot": i, "status": out.status, "return_status": out.native,
+                "success": out.ok, "build_s": self.pending_build[i], "solve_s": solve_s,
+                "cpu_s": cpu_s, "iterations": iters, "python_s": py_s, "select_s": t_sel,
                 "attempts": attempts[:attempts.index(kind) + 1],
                 "slots": sum(o is not None for o in owners), "slack": 0.0}
         self.pending_build[i] = 0.0
-        if not ok:
+        if not out.ok:
             self.warm[i] = None
             self.slot_owner[i] = [-1] * self.k_slots
             return np.zeros(3), call
-        z = np.asarray(sol["x"]).ravel()
+        z = out.x
         if any(o is not None for o in owners):  # how far the decay condition was relaxed
-            call["slack"] = float(max(0.0, 1.0 - z[prob.w_at:prob.w_at + nc].min()))
-            call["soft_violation"] = float(z[prob.sigma_at:].max())
-        self.warm[i] = {"x": z, "lam_x": np.asarray(sol["lam_x"]).ravel(),
-                        "lam_g": np.asarray(sol["lam_g"]).ravel(), "owners": owners}
-        return z[:3].copy(), call
+            call["slack"] = float(max(0.0, 1.0 - z[prob.w_idx].min()))
+            call["soft_violation"] = float(z[prob.sigma_idx].max(initial=0.0))
+        self.warm[i] = {"x": z, "lam_x": out.lam_x, "lam_g": out.lam_g, "owners": owners}
+        return z[prob.u_idx[0]].copy(), call
 
     def command(self, world: World, t: float) -> Command:
         if getattr(world, "dt", None):  # the simulation's control period

@@ -11,14 +11,16 @@ Robot i, horizon N, barrier steps k = 1..N_c, inputs u_k = (vx, vy, omega)_k wor
          + w_relax sum_{k=1..N_c} (omega_k - 1)^2 + w_dual sum (||lam||^2 + ||mu||^2)
          + w_soft sum_{k=1..N_c} sigma_k
     s.t. x_{k+1} = x_k + dt u_k (Euler, x_0 the current pose; states are variables with these
-           equality rows, or eliminated with `shooting = "single"`),
+           equality rows, or eliminated with `shooting = "single"`; with state variables the
+           last input is a state too, v_{k+1} = u_k, v_0 = u_{-1}, so that the rate cost
+           |u_k - v_k|^2 stays within stage k),
          vx_k^2 + vy_k^2 <= v_max^2 (a row), |omega_k| <= omega_max and |vx|, |vy| <= v_max
            (bounds), omega_k >= 0, and for every active obstacle slot s, own convex piece p and
            k = 1..N_c, with lam (M_p,), mu (M_max,) decision variables of that (s, p, k):
            -b_p^T lam - g_s^T mu - delta_k^T R(theta_k) A_p^T lam
                  >= d_m + gamma^k (omega_k max(e, 0) + min(e, 0)) - sigma_k,  e = h0_{s,p} - d_m,
            R(theta_k) A_p^T lam + G_s^T mu = 0,   ||A_p^T lam||^2 <= 1,   lam, mu >= 0,
-where sigma_k >= 0 (held at 0, hard rows, unless w_soft > 0), c_k = 1 (c_N = w_terminal),
+where sigma_k >= 0 (absent, i.e. 0: hard rows, unless w_soft > 0), c_k = 1 (c_N = w_terminal),
 |u|_rho^2 = vx^2 + vy^2 + (rho omega)^2 with rho the robot's circumradius (omega as rim speed), phi* = phi_0 + wrap(phi_target - phi_0) (the wrapped
 orientation error is quadratic), {A_p y <= b_p} the robot's piece and {G_s y <= g_s} the
 obstacle's in their body frames (unit rows), (theta_k, delta_k) = (phi_k - phi_s,k,
@@ -32,8 +34,15 @@ dual objective of the distance program (see `cbf_mpc.dual`): for any feasible (l
 a lower bound of the distance at step k, so the barrier (with sigma_k = 0) holds for the true
 distance.
 
-Built once per (shape, slot layout, config) as a casadi SX `nlpsol` and cached per process;
-`coord.controllers.cbf_mpc.controller` fills its parameters and bounds each step.
+Layout (every back-end sees the same NLP): stage-wise, as structure-exploiting solvers need
+it. Stage k = 0..N holds its state X_k = (x_k, v_k) (multiple shooting), then its controls: u_k
+(k < N) and, for k = 1..N_c, omega_k, sigma_k and the dual sets (lam, mu) of step k; its rows
+are the dynamics X_{k+1} - (x_k + dt u_k, u_k) first, then (k = 0) X_0 = (pose, u_{-1}), the
+speed row of u_k and the barrier rows of step k. `Layout` holds the index of every block.
+
+Built once per (shape, slot layout, config, back-end) through the back-end named by
+`nlp_solver` (`cbf_mpc.backends`) and cached per process; `coord.controllers.cbf_mpc.controller`
+fills its parameters and bounds each step.
 """
 
 from __future__ import annotations
@@ -44,19 +53,9 @@ from typing import Any, Literal
 
 import numpy as np
 
+from coord.controllers.cbf_mpc import backends
 from coord.controllers.cbf_mpc.dual import Piece, barrier_rows
-
-_DEFAULT_OPTIONS: dict[str, Any] = {
-    "print_time": False, "error_on_fail": False,
-    "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.linear_solver": "mumps",
-    "ipopt.max_iter": 100, "ipopt.tol": 1e-4, "ipopt.acceptable_tol": 1e-3,
-    "ipopt.acceptable_constr_viol_tol": 1e-4, "ipopt.acceptable_iter": 5,
-}
-_WARM_OPTIONS: dict[str, Any] = {
-    "ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
-    "ipopt.warm_start_mult_bound_push": 1e-6, "ipopt.mu_init": 1e-4,
-}
-
+from coord.controllers.cbf_mpc.layout import Layout
 
 @dataclass(frozen=True)
 class CBFMPCConfig:
@@ -88,8 +87,11 @@ class CBFMPCConfig:
     barrier: bool = True  # False: no barrier constraints (plain tracking MPC)
     dt: float = 0.1  # Euler step [s] when the world does not carry the simulation's dt
     # (World.dt) and until two calls reveal it
-    solver: str = "ipopt"  # casadi nlpsol plugin
-    solver_options: dict[str, Any] = field(default_factory=dict)  # merged over the defaults
+    nlp_solver: str = "ipopt"  # NLP back-end (`cbf_mpc.backends`): ipopt, fatrop, sqp
+    solver_options: dict[str, Any] = field(default_factory=dict)  # native options merged over
+    # the back-end's defaults (e.g. {"ipopt.max_iter": 50}, {"qpsol": "osqp"})
+    jit: bool = False  # compile the NLP's functions to C (casadi jit; needs a C compiler,
+    # else the interpreted functions are kept and a warning says so)
     warm_start: bool = False  # True: first try IPOPT warm-started with the shifted previous
     # multipliers (mu_init 1e-4, at most warm_max_iter iterations) and, if that fails, re-solve
     # cold. Off by default: on recorded dense (Table I, r = 0.9) problems the warm attempt hit
@@ -121,22 +123,14 @@ class CBFMPCConfig:
             yield "warm_max_iter", f"must be at least 1, got {self.warm_max_iter}"
         if not self.dt > 0:
             yield "dt", f"must be positive, got {self.dt}"
-        if not self.solver.strip():
-            yield "solver", "must name a casadi nlpsol plugin (e.g. 'ipopt')"
+        why = backends.problem(self.nlp_solver)
+        if why:
+            yield "nlp_solver", why
+        if self.shooting == "single" and self.nlp_solver == "fatrop":
+            yield "shooting", "fatrop needs the stage structure of multiple shooting"
         for key in self.solver_options:
             if not key.strip():
                 yield "solver_options", "option names must be non-empty"
-
-    def options(self, warm: bool = False) -> dict[str, Any]:
-        """nlpsol options: our IPOPT defaults, then `solver_options`; for the warm-start
-        solver also IPOPT's warm-start settings and at most `warm_max_iter` iterations."""
-        ipopt = self.solver == "ipopt"
-        opts = dict(_DEFAULT_OPTIONS) if ipopt else {}
-        opts.update(self.solver_options)
-        if ipopt and warm:
-            opts.update(_WARM_OPTIONS)
-            opts["ipopt.max_iter"] = min(self.warm_max_iter, opts.get("ipopt.max_iter", 3000))
-        return opts
 
 
 class _Problem:
@@ -149,9 +143,6 @@ class _Problem:
         n, nc, ns, npc = cfg.horizon, cfg.cbf_steps, n_slots, len(pieces)
         self.n, self.nc, self.ns, self.npc, self.m_max = n, nc, ns, npc, m_max
         t0 = time.perf_counter()
-        u = ca.SX.sym("u", 3, n)
-        w = ca.SX.sym("omega", nc)
-        sigma = ca.SX.sym("sigma", nc)  # soft-margin slack of step k's barrier rows
         x0, tgt, uprev, dt = (ca.SX.sym(s, k) for s, k in
                               (("x0", 3), ("target", 3), ("uprev", 3), ("dt", 1)))
         slot_par = [ca.SX.sym(f"slot{s}", 3 * m_max + 6 + npc) for s in range(ns)]
@@ -159,110 +150,117 @@ class _Problem:
         self.slot_np = 3 * m_max + 6 + npc
         scale = ca.DM([1.0, 1.0, rho * rho])
         multiple = cfg.shooting == "multiple"
-        xvar = ca.SX.sym("x", 3, n) if multiple else ca.SX(3, 0)
-        x, cost, prev = x0, 0, uprev
-        xs, dyn = [], []
-        for k in range(n):
-            uk = u[:, k]
-            cost += cfg.w_input * ca.dot(scale, uk * uk)
-            cost += cfg.w_rate * ca.dot(scale, (uk - prev) ** 2)
-            prev = uk
-            if multiple:  # x_{k+1} - x_k - dt u_k = 0
-                dyn.append(xvar[:, k] - x - dt * uk)
-                x = xvar[:, k]
-            else:  # states eliminated
-                x = x + dt * uk
-            xs.append(x)
-            c = cfg.w_terminal if k == n - 1 else 1.0
-            e = x - tgt
-            cost += c * (cfg.w_pos * (e[0] ** 2 + e[1] ** 2) + cfg.w_ang * e[2] ** 2)
-        cost += cfg.w_relax * ca.sumsqr(w - 1) + cfg.w_soft * ca.sum1(sigma)
-        rows = [u[0, :].T ** 2 + u[1, :].T ** 2, *dyn]  # speed rows (n,), dynamics (3n,)
-        # z = [u (3n), x_1..x_n (3n, multiple shooting only), omega (nc), duals, sigma (nc)]
-        self.x_at = 3 * n if multiple else None
-        self.w_at = 6 * n if multiple else 3 * n
-        duals, self.dual_index = [], {}  # (s, p, k) -> (lam slice, mu slice) in z
-        z_at = self.w_at + nc
-        self.row_index = {}  # (s, p, k) -> first of its 4 rows
-        g_at = g_at0 = 4 * n if multiple else n
-        for s in range(ns):
-            sp = slot_par[s]
-            gm = ca.reshape(sp[:2 * m_max], 2, m_max).T  # (m_max, 2), row-major input
-            gv = sp[2 * m_max:3 * m_max]
-            pose, vel = sp[3 * m_max:3 * m_max + 3], sp[3 * m_max + 3:3 * m_max + 6]
-            h0 = sp[3 * m_max + 6:]
-            for p, piece in enumerate(pieces):
-                for k in range(1, nc + 1):
-                    lam, mu = ca.SX.sym(f"l{s}_{p}_{k}", piece.m), ca.SX.sym(f"m{s}_{p}_{k}", m_max)
-                    duals += [lam, mu]
-                    self.dual_index[s, p, k] = (slice(z_at, z_at + piece.m),
-                                                slice(z_at + piece.m, z_at + piece.m + m_max))
-                    z_at += piece.m + m_max
-                    hd, eq, nrm = barrier_rows(ca, lam, mu, piece.A, piece.b, gm, gv,
-                                               xs[k - 1], pose + k * dt * vel)
-                    # omega_k relaxes only the decay of a positive h0 - d_m; inside the
-                    # margin the recovery h_k >= gamma^k h_0 is kept as is (see rhs_terms)
-                    pos, neg = rhs_terms(ca, h0[p], cfg.margin)
-                    rhs = cfg.margin + cfg.gamma ** k * (w[k - 1] * pos + neg)
-                    rows += [hd - rhs + sigma[k - 1], eq, nrm]
-                    cost += cfg.w_dual * (ca.sumsqr(lam) + ca.sumsqr(mu))
-                    self.row_index[s, p, k] = g_at
-                    g_at += 4
-        self.slot_z = [slice(self.dual_index[s, 0, 1][0].start,
-                             self.dual_index[s, npc - 1, nc][1].stop) for s in range(ns)]
-        self.slot_g = [slice(self.row_index[s, 0, 1], self.row_index[s, npc - 1, nc] + 4)
+        lay = self.layout = Layout(cfg)
+        slots = []
+        for sp in slot_par:
+            slots.append((ca.reshape(sp[:2 * m_max], 2, m_max).T,  # (m_max, 2), row-major
+                          sp[2 * m_max:3 * m_max], sp[3 * m_max:3 * m_max + 3],
+                          sp[3 * m_max + 3:3 * m_max + 6], sp[3 * m_max + 6:]))
+        cost = 0
+        pose, last = x0, uprev  # x_k and u_{k-1}: variables (multiple) or expressions
+        if multiple:
+            xk = ca.SX.sym("X0", 6)
+            lay.var(("X", 0), xk)
+            pose, last = xk[:3], xk[3:]
+        self.dual_index, self.row_index = {}, {}  # (s, p, k) -> (lam, mu) indices; first row
+        for k in range(n + 1):
+            rows: list[tuple[tuple, Any, Any]] = []
+            if k >= 1:  # tracking of x_k, eq. of the cost above
+                c = cfg.w_terminal if k == n else 1.0
+                e = pose - tgt
+                cost += c * (cfg.w_pos * (e[0] ** 2 + e[1] ** 2) + cfg.w_ang * e[2] ** 2)
+            if k < n:
+                uk = ca.SX.sym(f"u{k}", 3)
+                lay.var(("u", k), uk)
+                cost += cfg.w_input * ca.dot(scale, uk * uk)
+                cost += cfg.w_rate * ca.dot(scale, (uk - last) ** 2)
+                nxt_pose = pose + dt * uk  # x_{k+1} = x_k + dt u_k
+                if multiple:
+                    xn = ca.SX.sym(f"X{k + 1}", 6)
+                    rows.append((("dyn", k), xn - ca.vertcat(nxt_pose, uk), True))
+                if k == 0 and multiple:
+                    rows.append((("init", 0), xk - ca.vertcat(x0, uprev), True))
+                rows.append((("speed", k), uk[0] ** 2 + uk[1] ** 2, False))
+            if 1 <= k <= nc:
+                wk = ca.SX.sym(f"omega{k}")
+                lay.var(("w", k), wk)
+                cost += cfg.w_relax * (wk - 1) ** 2
+                sk = 0
+                if cfg.w_soft > 0:  # else no slack: the barrier rows are hard
+                    sk = ca.SX.sym(f"sigma{k}")
+                    lay.var(("sigma", k), sk)
+                    cost += cfg.w_soft * sk
+                for s, (gm, gv, opose, ovel, h0) in enumerate(slots):
+                    for p, piece in enumerate(pieces):
+                        lam = ca.SX.sym(f"l{s}_{p}_{k}", piece.m)
+                        mu = ca.SX.sym(f"m{s}_{p}_{k}", m_max)
+                        self.dual_index[s, p, k] = (lay.var(("lam", s, p, k), lam),
+                                                    lay.var(("mu", s, p, k), mu))
+                        hd, eq, nrm = barrier_rows(ca, lam, mu, piece.A, piece.b, gm, gv,
+                                                   pose, opose + k * dt * ovel)
+                        # omega_k relaxes only the decay of a positive h0 - d_m; inside the
+                        # margin the recovery h_k >= gamma^k h_0 is kept as is (rhs_terms)
+                        pos, neg = rhs_terms(ca, h0[p], cfg.margin)
+                        rhs = cfg.margin + cfg.gamma ** k * (wk * pos + neg)
+                        rows.append((("bar", s, p, k), ca.vertcat(hd - rhs + sk, eq, nrm),
+                                     [False, True, True, False]))  # eq: equalities if active
+                        cost += cfg.w_dual * (ca.sumsqr(lam) + ca.sumsqr(mu))
+            for key, expr, equality in rows:
+                idx = lay.row(key, expr, equality)
+                if key[0] == "bar":
+                    self.row_index[key[1:]] = int(idx[0])
+            if k < n:
+                if multiple:
+                    lay.var(("X", k + 1), xn)
+                    pose, last = xn[:3], xn[3:]
+                else:
+                    pose, last = nxt_pose, uk
+        # block indices the controller fills
+        self.u_idx = lay.stack("u")  # (n, 3)
+        self.x_idx = lay.stack("X") if multiple else None  # (n + 1, 6): X_0..X_N
+        self.w_idx = lay.stack("w")[:, 0]
+        self.sigma_idx = lay.stack("sigma")[:, 0] if cfg.w_soft > 0 else np.zeros(0, int)
+        self.speed_rows = np.array([lay.g["speed", k][0] for k in range(n)])
+        self.slot_z = [np.concatenate([np.concatenate(self.dual_index[s, p, k])
+                                       for p in range(npc) for k in range(1, nc + 1)])
                        for s in range(ns)]
-        self.sigma_at = z_at
-        z = ca.vertcat(ca.vec(u), ca.vec(xvar), w, *duals, sigma)
+        self.slot_g = [np.concatenate([np.arange(self.row_index[s, p, k],
+                                                 self.row_index[s, p, k] + 4)
+                                       for p in range(npc) for k in range(1, nc + 1)])
+                       for s in range(ns)]
+        z, g = ca.vertcat(*lay.z_syms), ca.vertcat(*lay.g_exprs)
         par = ca.vertcat(x0, tgt, uprev, dt, *slot_par)
-        g = ca.vertcat(*rows)
         self.nz, self.ng, self.np_ = z.numel(), g.numel(), par.numel()
         self.rows = ca.Function("rows", [z, par], [g])  # the constraint rows, for checks
         nlp = {"x": z, "f": cost, "g": g, "p": par}
+        self.equality = lay.equality
+        self.backend = backends.make(cfg.nlp_solver, cfg.solver_options)
         self.solvers = {}  # "cold": primal guess only; "warm": also the previous multipliers
+        warm_kinds = ("cold", "warm") if cfg.warm_start and self.backend.warm_capable else ("cold",)
         try:
-            for kind in ("cold", "warm") if cfg.warm_start else ("cold",):
-                self.solvers[kind] = ca.nlpsol(f"cbf_mpc_{kind}", cfg.solver, nlp,
-                                               cfg.options(kind == "warm"))
+            for kind in warm_kinds:
+                self.solvers[kind] = self.backend.build(f"cbf_mpc_{kind}", nlp, self,
+                                                        kind == "warm")
         except RuntimeError as exc:
             from coord.errors import CoordError
-            raise CoordError(f"cannot build the NLP solver: {str(exc).strip().splitlines()[-1]}",
-                             field="solver") from None
+            raise CoordError(f"cannot build the {cfg.nlp_solver} NLP solver: "
+                             f"{str(exc).strip().splitlines()[-1]}", field="nlp_solver") from None
         self.build_s = time.perf_counter() - t0
         # bound templates: inactive slots have lam = mu = 0 and free rows
         self.lbx, self.ubx = np.zeros(self.nz), np.zeros(self.nz)
-        self.lbx[3 * n:self.w_at], self.ubx[3 * n:self.w_at] = -np.inf, np.inf  # states
-        self.lbx[self.w_at:self.w_at + nc], self.ubx[self.w_at:self.w_at + nc] = 0.0, np.inf
-        if cfg.w_soft > 0:  # else sigma = 0 is fixed: the barrier rows are hard
-            self.ubx[self.sigma_at:] = np.inf
+        if multiple:
+            self.lbx[self.x_idx], self.ubx[self.x_idx] = -np.inf, np.inf
+        self.ubx[self.w_idx] = np.inf
+        self.ubx[self.sigma_idx] = np.inf
         self.lbg, self.ubg = np.full(self.ng, -np.inf), np.full(self.ng, np.inf)
-        self.lbg[n:g_at0], self.ubg[n:g_at0] = 0.0, 0.0  # dynamics
-        self.shift_z = self._shift(n, nc, pieces, z_size=self.nz)
-        self.shift_g = self._shift_rows(n, nc)
+        for key, idx in lay.g.items():
+            if key[0] in ("dyn", "init"):
+                self.lbg[idx], self.ubg[idx] = 0.0, 0.0
+        self.shift_z, self.shift_g = lay.shift("z"), lay.shift("g")
 
-    def _shift(self, n, nc, pieces, z_size) -> np.ndarray:
-        """Index map of a one-step shift of z (step k takes step k + 1, the last repeats)."""
-        idx = np.arange(z_size)
-        uk = np.minimum(np.arange(n) + 1, n - 1)
-        idx[:3 * n] = (3 * uk[:, None] + np.arange(3)).ravel()
-        if self.x_at is not None:
-            idx[3 * n:6 * n] = 3 * n + idx[:3 * n]
-        idx[self.w_at:self.w_at + nc] = self.w_at + np.minimum(np.arange(nc) + 1, nc - 1)
-        idx[self.sigma_at:] = self.sigma_at + np.minimum(np.arange(nc) + 1, nc - 1)
-        for (s, p, k), (ls, ms) in self.dual_index.items():
-            ls2, ms2 = self.dual_index[s, p, min(k + 1, nc)]
-            idx[ls], idx[ms] = np.arange(ls2.start, ls2.stop), np.arange(ms2.start, ms2.stop)
-        return idx
-
-    def _shift_rows(self, n, nc) -> np.ndarray:
-        idx = np.arange(self.ng)
-        idx[:n] = np.minimum(np.arange(n) + 1, n - 1)
-        if self.x_at is not None:
-            idx[n:4 * n] = n + (3 * idx[:n, None] + np.arange(3)).ravel()
-        for (s, p, k), r in self.row_index.items():
-            r2 = self.row_index[s, p, min(k + 1, nc)]
-            idx[r:r + 4] = np.arange(r2, r2 + 4)
-        return idx
+    @property
+    def cfg(self) -> CBFMPCConfig:
+        return self.layout.cfg
 
 
 def rhs_terms(ca, h0, margin: float):
@@ -289,35 +287,3 @@ def cached_problem(cfg: CBFMPCConfig, pieces: list[Piece], rho: float, n_slots: 
         return PROBLEM_CACHE[key], False
     PROBLEM_CACHE[key] = prob = _Problem(cfg, pieces, rho, n_slots, m_max)
     return prob, True
-
-
-# IPOPT return statuses in the names of the shared solver statuses (solvers.Status)
-_STATUS = {"Solve_Succeeded": "SOLVED", "Solved_To_Acceptable_Level": "SOLVED_INACCURATE",
-           "Infeasible_Problem_Detected": "PRIMAL_INFEASIBLE",
-           "Maximum_Iterations_Exceeded": "MAX_ITER", "Maximum_CpuTime_Exceeded": "TIME_LIMIT",
-           "Maximum_WallTime_Exceeded": "TIME_LIMIT", "Invalid_Option": "UNSUPPORTED",
-           "Diverging_Iterates": "NUMERICAL_ERROR", "Restoration_Failed": "NUMERICAL_ERROR",
-           "Error_In_Step_Computation": "NUMERICAL_ERROR",
-           "Search_Direction_Becomes_Too_Small": "NUMERICAL_ERROR",
-           "Invalid_Number_Detected": "NUMERICAL_ERROR",
-           "Not_Enough_Degrees_Of_Freedom": "INVALID_PROBLEM"}
-
-
-def run_solver(solver, args: dict) -> tuple[bool, str, int, dict | None]:
-    """One nlpsol call: (success, native return status, iterations, solution); never raises."""
-    try:
-        sol = solver(**args)
-        stats = solver.stats()
-    except Exception as exc:  # noqa: BLE001  (a crashing solver must not end the run)
-        return False, f"exception: {exc}"[:200], 0, None
-    status = str(stats.get("return_status"))
-    iters = int(stats.get("iter_count", 0))
-    if iters < 0 or status == "Invalid_Option":  # IPOPT never started: the count is unset
-        iters = 0
-    return bool(stats.get("success", False)), status, iters, sol
-
-
-def shared_status(ok: bool, native: str) -> str:
-    if ok:
-        return "SOLVED_INACCURATE" if native == "Solved_To_Acceptable_Level" else "SOLVED"
-    return _STATUS.get(native, "OTHER")
