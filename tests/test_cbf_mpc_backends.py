@@ -133,3 +133,27 @@ def test_registry_names_and_errors():
     assert "not built into this casadi" in why and "no_such_casadi_plugin" in why
     with pytest.raises(ValueError):
         backends.register("ipopt")(Missing)  # names are taken once
+
+
+def test_profile_cbf_mpc_json_one_row_per_backend(capsys):
+    import json
+
+    from coord.cli import main
+    rc = main(["profile", "--controller", "cbf_mpc", "--steps", "1", "--backend", "ipopt",
+               "--backend", "fatrop", "--json"])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    rows = [json.loads(line) for line in out.splitlines() if line.strip()]
+    assert [r["backend"] for r in rows] == ["ipopt", "fatrop"]
+    for r in rows:
+        assert {"backend", "solve_median_s", "solve_p95_s", "build_s", "failures",
+                "max_dev"} <= set(r)
+        assert r["problems"] == 10 and 0 < r["solve_median_s"] <= r["solve_p95_s"]
+    assert rows[0]["failures"] == 0 and rows[0]["max_dev"] < TOL  # step 0: sparse
+
+
+def test_profile_unknown_nlp_backend_is_one_line(capsys):
+    from coord.cli import main
+    rc = main(["profile", "--controller", "cbf_mpc", "--backend", "snopt"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "snopt" in err and "ipopt" in err and len(err.splitlines()) == 1
