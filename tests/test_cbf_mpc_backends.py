@@ -157,3 +157,14 @@ def test_profile_unknown_nlp_backend_is_one_line(capsys):
     rc = main(["profile", "--controller", "cbf_mpc", "--backend", "snopt"])
     err = capsys.readouterr().err
     assert rc == 2 and "snopt" in err and "ipopt" in err and len(err.splitlines()) == 1
+
+
+def test_jit_without_a_c_compiler_warns_and_keeps_the_interpreted_functions(monkeypatch):
+    import shutil
+
+    from coord.controllers.cbf_mpc.backends.base import jit_options
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    with pytest.warns(RuntimeWarning, match="no C compiler"):
+        assert jit_options() == {}
+    monkeypatch.setattr(shutil, "which", lambda name: f"/usr/bin/{name}")
+    assert jit_options()["jit"] is True

@@ -61,9 +61,8 @@ def _solve_all(name: str, backend: str, options: dict[str, Any], world: Any,
                problems: list[dict[str, Any]]) -> tuple[float, list[Any]]:
     ctrl = make_controller("cbf_mpc", {"nlp_solver": backend, "solver_options": options})
     ctrl.reset(world, np.random.default_rng(0))
+    # the build time of the episode's NLPs (one per shape), whoever built them first
     build_s = sum(p.build_s for p in {id(p): p for p in ctrl.problems}.values())
-    if ctrl.built == 0:  # cached by an earlier call in this process
-        build_s = float("nan")
     outs = []
     for rec in problems:
         prob = ctrl.problems[rec["robot"]]

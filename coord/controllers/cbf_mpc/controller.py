@@ -12,16 +12,19 @@ re-parameterized. Cost per robot: N_c * P_i * S dual sets, each M_p + M_max vari
 4 rows (S = K P_max + wall pieces, M_max the most edges of an obstacle piece); a non-convex
 robot of P_i pieces thus costs P_i times a convex one, and a non-convex world P_max times.
 
-Solving: each NLP is a casadi SX `nlpsol` built once per (shape, slot layout, config) and
+Solving: each NLP is built once per (shape, slot layout, config) through the NLP back-end
+named by `nlp_solver` (`cbf_mpc.backends`: ipopt, the default and reference; fatrop; sqp) and
 cached per process. Each step starts from the previous solution shifted by one step (states
 rolled out from the current pose), with the dual variables of every active (s, p, k) set to the
 closed-form distance duals at that guess's step-k poses (`dual_init = "predicted"`; "current":
 the current distance's duals, for new slots only) and omega_k the value closest to 1 keeping
-the guess feasible (at most 1). IPOPT solves it from that primal guess with its own
-multipliers; with `warm_start = true` it first tries a warm start (the shifted lam_x, lam_g,
-mu_init 1e-4, at most `warm_max_iter` iterations) and re-solves cold only if that fails. A
-failed solve (stats()['success'] False, or an exception) is recorded in the step's
-solver_calls and that robot commands zero (brakes) for the step.
+the guess feasible (at most 1). The back-end solves it from that primal guess with its own
+multipliers; with `warm_start = true` (IPOPT, SQP) it first tries a warm start (the shifted
+lam_x, lam_g; for IPOPT mu_init 1e-4, at most `warm_max_iter` iterations) and re-solves cold
+only if that fails. A failed solve (no success, or an exception) is recorded in the step's
+solver_calls (status, native status, iterations, solve_s, and python_s: the robot's work
+around the solve, of it select_s for the neighbour selection) and that robot commands zero
+(brakes) for the step.
 """
 
 from __future__ import annotations
