@@ -227,7 +227,12 @@ def _cmd_profile_nlp(a: argparse.Namespace) -> int:
     steps = 60 if a.steps is None else a.steps
     if steps < 1:
         raise CoordError(f"--steps must be at least 1, got {steps}")
-    _print_rows(profile_nlp.profile(a.backend, steps=steps), a.json, profile_nlp.format_rows)
+    rows = profile_nlp.profile(a.backend, steps=steps)
+    if a.json:  # each row as soon as its back-end is done
+        for row in rows:
+            print(json.dumps(row), flush=True)
+    else:
+        print(profile_nlp.format_rows(list(rows)))
     return 0
 
 

@@ -12,6 +12,7 @@ the problems both solved.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +32,9 @@ VARIANTS: tuple[tuple[str, str, dict[str, Any]], ...] = (
     ("sqp-qrqp", "sqp", {"qpsol": "qrqp"}),
     ("sqp-rti", "sqp", {"rti": True}),
 )
+# the rows run by default: sqp-qrqp (dense active set) took 1.8 s per NLP here, minutes for
+# the set; ask for it with --backend sqp-qrqp
+DEFAULT = ("ipopt", "fatrop", "sqp", "sqp-rti")
 
 
 def record(steps: int = 60, stride: int = 6, seed: int = 0, radius: float = 0.9,
@@ -72,12 +76,11 @@ def _solve_all(name: str, backend: str, options: dict[str, Any], world: Any,
 
 
 def profile(variants: list[str] | None = None, steps: int = 60, stride: int = 6,
-            seed: int = 0) -> list[dict[str, Any]]:
-    """One row per back-end variant (see the module docstring)."""
+            seed: int = 0) -> Iterator[dict[str, Any]]:
+    """One row per back-end variant (see the module docstring), yielded as each finishes."""
     world, problems = record(steps, stride, seed)
     _, ref = _solve_all("reference", "ipopt", REFERENCE, world, problems)
-    chosen = [v for v in VARIANTS if variants is None or v[0] in variants]
-    rows = []
+    chosen = [v for v in VARIANTS if v[0] in (variants or DEFAULT)]
     for name, backend, options in chosen:
         build_s, outs = _solve_all(name, backend, options, world, problems)
         solve = np.array([o.solve_s for o, _ in outs])
@@ -87,7 +90,7 @@ def profile(variants: list[str] | None = None, steps: int = 60, stride: int = 6,
                 dev[rec["phase"]].append(float(np.abs(o.x[u] - r.x[u]).max()))
         every = dev["sparse"] + dev["dense"]
         iters = [o.iterations for o, _ in outs]
-        rows.append({
+        yield {
             "backend": name, "nlp_solver": backend, "options": options,
             "problems": len(outs),
             "dense_problems": sum(r["phase"] == "dense" for r in problems),
@@ -100,8 +103,7 @@ def profile(variants: list[str] | None = None, steps: int = 60, stride: int = 6,
             "max_dev": max(every) if every else None,
             "max_dev_sparse": max(dev["sparse"]) if dev["sparse"] else None,
             "max_dev_dense": max(dev["dense"]) if dev["dense"] else None,
-            "statuses": _counts(o.status for o, _ in outs)})
-    return rows
+            "statuses": _counts(o.status for o, _ in outs)}
 
 
 def _counts(items) -> dict[str, int]:
