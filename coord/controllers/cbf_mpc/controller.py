@@ -154,7 +154,7 @@ class CBFMPC:
     def _guess(self, prob, i: int, pose: np.ndarray) -> tuple:
         """Initial guess (x0, lam_x, lam_g) and the guess's path x_1..x_N (n, 3): the previous
         solution shifted by one step, states rolled out from the current pose; cold: at rest."""
-        n, warm = prob.n, self.warm[i]
+        warm = self.warm[i]
         if warm is not None:
             x0 = warm["x"][prob.shift_z]
             lam_x, lam_g = warm["lam_x"][prob.shift_z], warm["lam_g"][prob.shift_g]
@@ -170,7 +170,7 @@ class CBFMPC:
 
     def _solve(self, world: World, i: int, cache: dict) -> tuple[np.ndarray, dict]:
         cfg, prob = self.cfg, self.problems[i]
-        n, nc, mm = prob.n, prob.nc, prob.m_max
+        nc, mm = prob.nc, prob.m_max
         t_py = time.perf_counter()
         pose, target = world.poses[i], world.targets[i].copy()
         target[2] = pose[2] + float(wrap_angle(target[2] - pose[2]))

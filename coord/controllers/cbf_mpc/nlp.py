@@ -57,6 +57,7 @@ from coord.controllers.cbf_mpc import backends
 from coord.controllers.cbf_mpc.dual import Piece, barrier_rows
 from coord.controllers.cbf_mpc.layout import Layout
 
+
 @dataclass(frozen=True)
 class CBFMPCConfig:
     """CBF-MPC parameters. horizon, cbf_steps and gamma are the published method's; weights, margin,

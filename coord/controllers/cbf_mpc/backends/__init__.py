@@ -15,7 +15,7 @@ from typing import Any
 
 from coord.controllers.cbf_mpc.backends.base import Backend, Outcome
 
-__all__ = ["Backend", "Outcome", "register", "names", "available", "make"]
+__all__ = ["Backend", "Outcome", "available", "make", "names", "register"]
 
 _REGISTRY: dict[str, type[Backend]] = {}
 _LOADED = False

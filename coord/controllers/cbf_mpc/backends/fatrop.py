@@ -3,7 +3,7 @@ recursion over the NLP's stages (x_k, u_k), found by its structure detection."""
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -14,12 +14,12 @@ from coord.controllers.cbf_mpc.backends.base import Backend
 @register("fatrop")
 class Fatrop(Backend):
     plugin = "fatrop"
-    defaults = {
+    defaults: ClassVar[dict[str, Any]] = {
         "print_time": False, "error_on_fail": False, "structure_detection": "auto",
         "fatrop": {"print_level": 0, "max_iter": 100, "tolerance": 1e-4,
                    "tol_acceptable": 1e-3, "acceptable_iter": 5},
     }
-    statuses = {"0": "SOLVED"}  # fatrop's return flag: 0 converged, else failed (see classify)
+    statuses: ClassVar[dict[str, str]] = {"0": "SOLVED"}  # fatrop's return flag: 0 converged, else failed (see classify)
     infeasible_violation = 1e-4
 
     def solver_options(self, layout: Any, warm: bool) -> dict[str, Any]:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 from coord.controllers.cbf_mpc.backends import register
 from coord.controllers.cbf_mpc.backends.base import Backend
@@ -17,13 +17,13 @@ WARM: dict[str, Any] = {
 @register("ipopt")
 class Ipopt(Backend):
     plugin = "ipopt"
-    defaults = {
+    defaults: ClassVar[dict[str, Any]] = {
         "print_time": False, "error_on_fail": False,
         "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.linear_solver": "mumps",
         "ipopt.max_iter": 100, "ipopt.tol": 1e-4, "ipopt.acceptable_tol": 1e-3,
         "ipopt.acceptable_constr_viol_tol": 1e-4, "ipopt.acceptable_iter": 5,
     }
-    statuses = {
+    statuses: ClassVar[dict[str, str]] = {
         "Solve_Succeeded": "SOLVED", "Solved_To_Acceptable_Level": "SOLVED_INACCURATE",
         "Infeasible_Problem_Detected": "PRIMAL_INFEASIBLE",
         "Maximum_Iterations_Exceeded": "MAX_ITER", "Maximum_CpuTime_Exceeded": "TIME_LIMIT",

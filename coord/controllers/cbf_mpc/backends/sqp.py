@@ -5,7 +5,7 @@ the real-time iteration (one QP per step from the shifted previous solution)."""
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -25,13 +25,13 @@ QP_OPTIONS: dict[str, dict[str, Any]] = {
 class Sqp(Backend):
     plugin = "sqpmethod"
     qp_plugins = ("hpipm",)
-    defaults = {
+    defaults: ClassVar[dict[str, Any]] = {
         "print_time": False, "error_on_fail": False, "print_header": False,
         "print_iteration": False, "print_status": False, "qpsol": "hpipm", "max_iter": 50,
         "tol_pr": 1e-6, "tol_du": 1e-4, "convexify_strategy": "regularize",
         "convexify_margin": 1e-6, "hessian_approximation": "exact",
     }
-    statuses = {"Solve_Succeeded": "SOLVED"}  # failures: see Backend.classify
+    statuses: ClassVar[dict[str, str]] = {"Solve_Succeeded": "SOLVED"}  # failures: see Backend.classify
     infeasible_violation = 1e-4
     acceptable = ("Search_Direction_Becomes_Too_Small",)  # SOLVED_INACCURATE when feasible
     warm_capable = True
