@@ -168,3 +168,13 @@ def test_jit_without_a_c_compiler_warns_and_keeps_the_interpreted_functions(monk
         assert jit_options() == {}
     monkeypatch.setattr(shutil, "which", lambda name: f"/usr/bin/{name}")
     assert jit_options()["jit"] is True
+
+
+def test_the_older_key_solver_still_names_the_nlp_back_end():
+    """`solver` was CBF-MPC's key before the back-ends; it means `nlp_solver`."""
+    from coord.controllers import make_controller
+    from coord.errors import CoordError
+
+    assert make_controller("cbf_mpc", {"solver": "ipopt"}).cfg.nlp_solver == "ipopt"
+    with pytest.raises(CoordError, match="not both"):
+        make_controller("cbf_mpc", {"solver": "ipopt", "nlp_solver": "ipopt"})

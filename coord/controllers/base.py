@@ -60,6 +60,20 @@ def register(name: str, config_cls: type, translate: Callable[..., dict[str, Any
     return deco
 
 
+def renamed(old_to_new: dict[str, str]) -> Callable[..., dict[str, Any]]:
+    """A `translate` for keys that were renamed (an old key beside its new name is an error)."""
+    def translate(keys: dict[str, Any], file: str | None = None) -> dict[str, Any]:
+        out = dict(keys)
+        for old, new in old_to_new.items():
+            if old in out:
+                if new in out:
+                    raise CoordError(f"give {new} (the older name {old} means the same), "
+                                     "not both", file=file, field=old)
+                out[new] = out.pop(old)
+        return out
+    return translate
+
+
 def known() -> list[str]:
     return sorted(_REGISTRY)
 

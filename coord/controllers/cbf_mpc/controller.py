@@ -34,7 +34,7 @@ import time
 
 import numpy as np
 
-from coord.controllers.base import Command, StepInfo, register
+from coord.controllers.base import Command, StepInfo, register, renamed
 from coord.controllers.cbf_mpc.dual import Piece, dual_distance
 from coord.controllers.cbf_mpc.nlp import CBFMPCConfig, cached_problem, rhs_terms
 from coord.sim.collision import convex_pieces
@@ -51,7 +51,8 @@ def _pieces(vertices_list: list[np.ndarray]) -> list[Piece]:
     return [Piece.from_vertices(v) for v in vertices_list]
 
 
-@register("cbf_mpc", CBFMPCConfig)
+@register("cbf_mpc", CBFMPCConfig, legacy=("solver",),
+          translate=renamed({"solver": "nlp_solver"}))  # `solver`: its name before back-ends
 class CBFMPC:
     """Decentralized duality-based CBF-MPC: one NLP per robot, solved in turn each step."""
 
