@@ -19,7 +19,7 @@ import numpy as np
 
 from coord.errors import CoordError
 from coord.harness.metrics import wilson_interval
-from coord.harness.report import KEY_PARAMS, method_display
+from coord.harness.report import KEY_PARAMS, key_value, method_display
 
 OUTCOME_COLORS = {"converged": "#4c9a2a", "deadlock": "#f0a030", "collision": "#c8372d"}
 PAIRED_MIN_SCR = 0.5  # configurations converging in fewer than half of their runs stay out of
@@ -82,16 +82,23 @@ def by_key(groups: list[dict[str, Any]], key: str | None,
 
     if key is None:
         return [(None, sorted(groups, key=rank))]
-    values = sorted({g["params"].get(key_param(key)) for g in groups}, key=lambda v: (v is None, v))
-    return [(v, sorted([g for g in groups if g["params"].get(key_param(key)) == v], key=rank))
+    values = sorted({key_value(g["params"], key) for g in groups},
+                    key=lambda v: (v is None, str(v) if isinstance(v, str) else "", v or 0))
+    return [(v, sorted([g for g in groups if key_value(g["params"], key) == v], key=rank))
             for v in values]
+
+
+def _same_key(a: Any, b: Any) -> bool:
+    if isinstance(a, (int, float)) and isinstance(b, (int, float)):
+        return math.isclose(a, b)
+    return a == b
 
 
 def paper_row(paper_rows: list[dict[str, Any]], method: str, key: str | None,
               value: Any) -> dict[str, Any] | None:
     for row in paper_rows:
         if row["method"] == method and (key is None or (
-                value is not None and math.isclose(row[key], value))):
+                value is not None and _same_key(row[key], value))):
             return row
     return None
 
@@ -155,8 +162,9 @@ def _panel_title(key: str | None, value: Any, paper_rows: list[dict[str, Any]]) 
     if key is None:
         return ""
     dens = [r.get("density_pct") for r in paper_rows if value is not None
-            and math.isclose(r[key], value) and "density_pct" in r]
-    return f"{key_param(key)} = {value:g}" + (f" (density {dens[0]:g} %)" if dens else "")
+            and _same_key(r[key], value) and "density_pct" in r]
+    shown = f"{value:g}" if isinstance(value, (int, float)) else str(value).replace("_", " ")
+    return f"{key_param(key)} = {shown}" + (f" (density {dens[0]:g} %)" if dens else "")
 
 
 def outcomes_figure(groups: list[dict[str, Any]], table: dict[str, Any], path: Path) -> None:

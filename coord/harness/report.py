@@ -170,7 +170,8 @@ def _setup(params: dict[str, Any]) -> str:
     return "room_reconfiguration"
 
 
-def _key_value(params: dict[str, Any], key: str | None) -> Any:
+def key_value(params: dict[str, Any], key: str | None) -> Any:
+    """The value of a paper table's key (its rows' first column) in a group's params."""
     if key is None:
         return None
     if key == "setup" and "setup" not in params:
@@ -230,7 +231,7 @@ def _entries(groups: list[dict[str, Any]], rows: list[dict[str, Any]], key: str 
     for prow in [r for r in rows if r["method"] in ours]:  # only the methods we ran
         kv = prow.get(key) if key else None
         hits = [i for i, g in enumerate(groups) if g["method"] == prow["method"]
-                and _same(_key_value(g["params"], key), kv)]
+                and _same(key_value(g["params"], key), kv)]
         used.update(hits)
         found = [groups[i] for i in hits] or [None]
         out += [(kv, prow["method"], prow, g) for g in found]
@@ -244,7 +245,7 @@ def _entries(groups: list[dict[str, Any]], rows: list[dict[str, Any]], key: str 
         m = (0, methods.index(method)) if method in methods else (1, method)
         return (k, m, i)
 
-    extra = [(_key_value(g["params"], key), g["method"], None, g)
+    extra = [(key_value(g["params"], key), g["method"], None, g)
              for i, g in enumerate(groups) if i not in used]
     return [e for _, e in sorted(enumerate(out + extra), key=rank)]
 
