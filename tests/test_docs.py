@@ -88,3 +88,25 @@ def test_the_constraint_block_of_the_docs_works_as_shown(tmp_path):
 
     assert side(ctrl.command(world, 0.0).velocities).max() <= v_side + 1e-6
     assert side(free.command(world, 0.0).velocities).max() > 2 * v_side  # the block binds
+
+
+def test_the_readme_method_table_lists_exactly_the_registered_methods(capsys):
+    """The README's Methods table and `coord methods --json` name the same methods, and each
+    row's module holds the registered controller (no drift)."""
+    import json
+    import re
+
+    from coord import cli
+    from coord.controllers import base
+
+    assert cli.main(["methods", "--json"]) == 0
+    listed = [json.loads(line) for line in capsys.readouterr().out.splitlines() if line.strip()]
+    names = {m["name"] for m in listed}
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    table = readme[readme.index("## Methods"):readme.index("## A first experiment")]
+    rows = dict(re.findall(r"^\| `(\w+)` \|.*\| `([^`]+)` \|$", table, re.MULTILINE))
+    assert set(rows) == names == set(base.known())
+    for name, module in rows.items():
+        where = ROOT / "coord" / "controllers" / module.removesuffix("/")
+        source = base.controller_class(name).__module__.replace(".", "/")
+        assert str(ROOT / source).startswith(str(where.with_suffix(""))), (name, module, source)
