@@ -240,6 +240,10 @@ class Solver(Protocol):
         """Solve independent QPs; same results as ``[solve(q) for q in qps]``."""
         ...
 
+    def solve_stack(self, stack: Any) -> list[Solution]:
+        """``solve_batch(stack.qps())`` for a ``solvers.stack.Stack``."""
+        ...
+
 
 class SolverBase:
     """Shared plumbing: settings, a name, a looping ``solve_batch``, an UNSUPPORTED result."""
@@ -255,6 +259,10 @@ class SolverBase:
     def solve_batch(self, qps: Sequence[QP]) -> list[Solution]:
         """Default batch: one ``solve`` per problem."""
         return [self.solve(qp) for qp in qps]
+
+    def solve_stack(self, stack: Any) -> list[Solution]:
+        """Default: ``solve_batch`` of the stack's problems (``solvers.stack``)."""
+        return self.solve_batch(stack.qps())
 
     def unsupported(self, reason: str) -> Solution:
         """A ``Status.UNSUPPORTED`` solution explaining why in ``info["message"]``."""

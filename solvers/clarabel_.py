@@ -280,6 +280,13 @@ class ClarabelSolver(SolverBase):
                 out[i] = sol
         return [s for s in out if s is not None]
 
+    def solve_stack(self, stack: Any) -> list[Solution]:
+        """``solve_batch(stack.qps())``, bit for bit, without the per-problem work where a
+        structure's block solver is cached (``solvers.clarabel_stack``)."""
+        from solvers.clarabel_stack import solve_stack
+
+        return solve_stack(self, stack)
+
     def _solve_block(self, layout: _Layout, qps: list[QP]) -> list[Solution] | None:
         k = len(qps)
         try:

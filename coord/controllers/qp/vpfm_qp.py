@@ -119,7 +119,12 @@ class VPFMQP(VPFM):
     def problems(self, world: World, cone: bool = True) -> list:
         """Every robot's QP at the current state, a disc as a cone or (cone=False) the
         inscribed K-gon (`coord.controllers.qp.assembly` stacks the blocks' rows)."""
+        return self.stack(world, cone).qps()
+
+    def stack(self, world: World, cone: bool = True):
+        """The robots' QPs of `problems` as one `solvers.stack.Stack` of arrays."""
         import solvers
+        from solvers.stack import Stack
 
         prox = sense(world)
         xdot, weight = self.point_velocities(world, prox)  # (1)-(14)
@@ -139,9 +144,8 @@ class VPFMQP(VPFM):
         if self.last_map is not None:  # x = T x' (solvers.transform): rows, cones unchanged
             p, q, a = solvers.transform_arrays(self.last_map, p, q, a)
         if a.shape[1] == 0:
-            return [solvers.QP.trusted(p[i], q[i], cones=cones[i]) for i in range(world.n)]
-        return [solvers.QP.trusted(p[i], q[i], a[i], lo[i], hi[i], cones[i])
-                for i in range(world.n)]
+            return Stack(p, q, cones=cones)
+        return Stack(p, q, a, lo, hi, cones)
 
     def variable_map(self, p: np.ndarray, cone: bool) -> np.ndarray | None:
         """Per robot ``T`` (N, n, n) of the QPs' variables, x = T x', for the Hessians ``p``
@@ -160,8 +164,7 @@ class VPFMQP(VPFM):
         return T
 
     def command(self, world: World, t: float) -> Command:
-        qps = self.problems(world, cone=self.uses_cone)
-        solutions = self.solver.solve_batch(qps)
+        solutions = self.solver.solve_stack(self.stack(world, cone=self.uses_cone))
         xi = np.zeros((world.n, 3))
         calls: list[dict[str, Any]] = []
         fallbacks = 0

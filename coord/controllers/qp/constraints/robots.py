@@ -15,11 +15,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from coord.controllers.qp.constraints import Barrier, Context, block
-from coord.controllers.qp.constraints.barrier import BarrierConfig, barrier_rows, nearest
-from coord.sim.proximity import point_pairs
+from coord.controllers.qp.constraints.barrier import BarrierConfig, barrier_rows
+from coord.sim.proximity import Proximity
 
 
 @dataclass(frozen=True)
@@ -39,16 +40,63 @@ class Robots:
 
     def rows(self, ctx: Context) -> Barrier:
         world, prox = ctx.world, ctx.prox
-        n_robots = getattr(prox, "n_robots", world.n)
-        i, k, d, p_i, p_k = point_pairs(prox)
-        robot = (k < n_robots) & (i < n_robots)  # robot pairs (obstacles: walls, user blocks)
-        if not robot.all():
-            i, k, d, p_i, p_k = i[robot], k[robot], d[robot], p_i[robot], p_k[robot]
-        keep = nearest(i, d, world.n, self.cfg.max_rows)  # the rows' math on these only
-        i, k, d, p_i, p_k = i[keep], k[keep], d[keep], p_i[keep], p_k[keep]
+        i, k, d, p_i, p_k = nearest_pairs(prox, self.cfg.max_rows)
         v_k, p_ref = world.velocities[k], world.poses[k, :2]
         n = (p_i - p_k) / np.maximum(d, 1e-12)[:, None]
         v_pk = v_k[:, :2] + v_k[:, 2:3] * np.stack([-(p_k - p_ref)[:, 1],
                                                      (p_k - p_ref)[:, 0]], 1)
         return barrier_rows(self.cfg, ctx, i, d, n, p_i, v_pk, self.slack, self.cfg.reciprocal,
                             selected=True)
+
+
+def nearest_pairs(prox: Proximity, max_rows: int) -> tuple[np.ndarray, ...]:
+    """(i, k, d, p_i, p_k) of the `max_rows` nearest robot rows of each robot, every row read
+    both ways (`coord.sim.proximity.point_pairs`: i's point against k, then k's nearest point
+    against i), grouped by robot, nearest first, ties in `point_pairs` order: the rows that
+    `barrier.nearest` selects from `point_pairs`, without building the doubled arrays."""
+    v = _select(prox.robot, prox.neighbor, prox.distance, prox.n_robots, max_rows)
+    first = v >= 0  # read from i's side (else from k's: roles swapped), row v or -1 - v
+    row = np.where(first, v, -1 - v)
+    own, closest = prox.points[prox.point[row]], prox.closest[row]
+    side = first[:, None]
+    return (np.where(first, prox.robot[row], prox.neighbor[row]),
+            np.where(first, prox.neighbor[row], prox.robot[row]), prox.distance[row],
+            np.where(side, own, closest), np.where(side, closest, own))
+
+
+@numba.njit(cache=True, nogil=True)
+def _select(robot, nbr, dist, n, max_rows):  # pragma: no cover
+    """The rows (robot row j read from i's side: j; from k's side: -1 - j) of each robot's
+    `max_rows` smallest keys robot + d / (max d + 1) (`barrier.nearest`'s stable sort key on
+    `point_pairs`), ties in `point_pairs` order, grouped by robot, nearest first."""
+    scale = 0.0  # the largest robot row distance, at least 0
+    for j in range(len(dist)):
+        if nbr[j] < n:
+            scale = max(scale, dist[j])
+    scale += 1.0
+    key = np.empty((n, max_rows))
+    idx = np.empty((n, max_rows), np.int64)
+    count = np.zeros(n, np.int64)
+    for side in range(2):  # point_pairs order: every row from i's side, then from k's
+        for j in range(len(dist)):
+            if nbr[j] >= n:
+                continue  # an obstacle row
+            i = robot[j] if side == 0 else nbr[j]
+            kv = i + dist[j] / scale
+            c = count[i]
+            if c == max_rows and kv >= key[i, c - 1]:
+                continue  # not among the nearest (a tie keeps the earlier row)
+            at = c if c < max_rows else max_rows - 1
+            while at > 0 and key[i, at - 1] > kv:
+                key[i, at], idx[i, at] = key[i, at - 1], idx[i, at - 1]
+                at -= 1
+            key[i, at] = kv
+            idx[i, at] = j if side == 0 else -1 - j
+            if c < max_rows:
+                count[i] = c + 1
+    out = np.empty(count.sum(), np.int64)
+    w = 0
+    for i in range(n):
+        out[w:w + count[i]] = idx[i, :count[i]]
+        w += count[i]
+    return out
