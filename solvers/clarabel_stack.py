@@ -1,10 +1,10 @@
 """``ClarabelSolver.solve_stack``: ``solve_batch`` on a ``Stack`` without per-problem objects.
 
 The problems are grouped by structure as ``solve_batch`` groups them (first appearance
-first); a group whose block-diagonal native solver is cached gets the same ``update`` and
-``solve`` calls as ``solve_batch`` makes, with the data built for the whole group at once
-(the same values in the same order: x, y, status and iterations are bit for bit those of
-``solve_batch``); everything else (a new structure, a single problem, a failed block) goes
+first); a group of several problems gets the native calls ``solve_batch`` makes (its cached
+block-diagonal solver updated, or a new one built from the same CSC arrays), with the data
+built for the whole group at once: the same values in the same order, so x, y, status and
+iterations are bit for bit those of ``solve_batch``. A single problem and a failed block go
 through the per-problem path of ``solve_batch`` itself.
 """
 
@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from solvers._common import clock, split_time
+from solvers._common import clock, dense_pattern, split_time, upper_pattern
 from solvers.base import Solution, Status
 from solvers.stack import Stack, objectives
 
@@ -45,47 +45,41 @@ def solve_stack(solver: ClarabelSolver, stack: Stack) -> list[Solution]:
     for idx in groups(stack) if len(stack) else []:
         qp0 = stack.qp(idx[0])
         layout = solver._layout(qp0)
-        sols = None
-        if len(idx) > 1:
-            key = ("block", len(idx)) + layout.key
-            native = solver._cache.get(key)
-            if native is None:  # a new structure: built as solve_batch builds it
-                sols = solver._solve_block(layout, [stack.qp(i) for i in idx])
-            else:
-                sols = _update_and_solve(solver, native, key, layout, stack, idx)
+        sols = _solve_group(solver, layout, stack, idx) if len(idx) > 1 else None
         for i, sol in zip(idx, sols or [solver.solve(stack.qp(i)) for i in idx]):
             out[i] = sol
     return [s for s in out if s is not None]
 
 
-def _update_and_solve(solver: ClarabelSolver, native: Any, key: tuple, layout: _Layout,
-                      stack: Stack, idx: list[int]) -> list[Solution] | None:
-    """The cached block solver ``native`` updated with the group's data and solved (None:
-    not solved, as ``_solve_block`` returns)."""
+def _solve_group(solver: ClarabelSolver, layout: _Layout, stack: Stack,
+                 idx: list[int]) -> list[Solution] | None:
+    """``_solve_block`` of the group ``idx``: its cached block solver updated, or a new one
+    built from the same CSC arrays ``block_diag_csc`` makes, and solved (None: not solved)."""
     from solvers.clarabel_ import _STATUS
 
     t0 = clock()
-    k, n, r, nl = len(idx), stack.n, layout.n_rows, layout.n_lin
+    k, n, r = len(idx), stack.n, layout.n_rows
+    key = ("block", k) + layout.key
     sel = slice(None) if k == len(stack) else idx
-    rows, cols = solver._triangle(n)
     P, q = stack.P[sel], stack.q[sel]
-    kw: dict[str, Any] = {"P": P[:, rows, cols].ravel(), "q": q.ravel()}
-    if r:
-        Ac = np.empty((k, r, n))
-        bc = np.zeros((k, r))
-        if nl:
-            np.multiply(layout.sign_col, stack.A[sel][:, layout.sel], out=Ac[:, :nl])
-            ul = np.concatenate((stack.u[sel], stack.l[sel]), 1)
-            np.multiply(layout.sign, ul[:, layout.b_at], out=bc[:, :nl])
-        if nl < r:
-            Ac[:, nl:] = layout.template[nl:]
-        for j, at in enumerate(layout.bound_at):
-            bc[:, at] = [stack.cones[i][j].bound for i in (range(k) if k == len(stack)
-                                                             else idx)]
-        kw["A"] = Ac.transpose(0, 2, 1).ravel()  # each problem's A_c in column order
-        kw["b"] = bc.ravel()
+    p_data, a_data, b = _data(solver, layout, stack, sel, idx)
+    native, build = solver._cache.get(key), 0.0
+    hit = native is not None
     try:
-        native.update(**kw)
+        if native is None:  # a new structure
+            import clarabel
+
+            native = clarabel.DefaultSolver(
+                _block_csc(p_data, *_upper(n), k * n, k * n),
+                q.ravel(), _block_csc(a_data, *dense_pattern(r, n), k * r, k * n), b.ravel(),
+                layout.cones() * k, solver._settings_for(k))
+            solver._cache.put(key, native)
+            build, t0 = clock() - t0, clock()
+        else:
+            kw: dict[str, Any] = {"P": p_data.ravel(), "q": q.ravel()}
+            if r:
+                kw["A"], kw["b"] = a_data.ravel(), b.ravel()
+            native.update(**kw)
         res = native.solve()
         status_name, iters = str(res.status), int(res.iterations)
         x, z = np.array(res.x, dtype=float), np.asarray(res.z, dtype=float)
@@ -99,12 +93,48 @@ def _update_and_solve(solver: ClarabelSolver, native: Any, key: tuple, layout: _
     xs = x.reshape(k, n)
     ys = _row_duals(layout, z.reshape(k, r), stack.m)
     obj = objectives(P, q, xs)
-    share = split_time(solve_s, k)
+    b_share, s_share = split_time(build, k), split_time(solve_s, k)
     return [Solution(x=xs[j], status=status, y=ys[j], objective=float(obj[j]),
-                     iterations=iters, build_time_s=0.0, solve_time_s=share,
+                     iterations=iters, build_time_s=b_share, solve_time_s=s_share,
                      backend=solver.name,
-                     info={"native_status": status_name, "cache_hit": True, "batch_size": k})
+                     info={"native_status": status_name, "cache_hit": hit, "batch_size": k})
             for j in range(k)]
+
+
+def _data(solver: ClarabelSolver, layout: _Layout, stack: Stack, sel, idx: list[int]
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per problem of the group, the CSC data of P's upper triangle (k, n(n+1)/2), of A_c in
+    column order (k, n n_rows) and b_c (k, n_rows): ``_Layout.matrices``' values."""
+    k, n, r, nl = len(idx), stack.n, layout.n_rows, layout.n_lin
+    rows, cols = solver._triangle(n)
+    Ac = np.empty((k, r, n))
+    bc = np.zeros((k, r))
+    if nl:
+        np.multiply(layout.sign_col, stack.A[sel][:, layout.sel], out=Ac[:, :nl])
+        ul = np.concatenate((stack.u[sel], stack.l[sel]), 1)
+        np.multiply(layout.sign, ul[:, layout.b_at], out=bc[:, :nl])
+    if nl < r:
+        Ac[:, nl:] = layout.template[nl:]
+    for j, at in enumerate(layout.bound_at):
+        bc[:, at] = [stack.cones[i][j].bound for i in idx]
+    return stack.P[sel][:, rows, cols], Ac.transpose(0, 2, 1).reshape(k, -1), bc
+
+
+def _upper(n: int) -> tuple[np.ndarray, np.ndarray]:
+    return upper_pattern(n)[:2]
+
+
+def _block_csc(data: np.ndarray, indices: np.ndarray, indptr: np.ndarray, m: int,
+               n: int) -> Any:
+    """``block_diag_csc`` of k blocks of one pattern (indices, indptr) with data (k, nnz)."""
+    import scipy.sparse as sp
+
+    k, nnz = data.shape
+    rows = m // k if k else 0
+    idx = (indices.astype(np.int64)[None] + rows * np.arange(k)[:, None]).ravel()
+    ptr = np.concatenate([np.zeros(1, np.int64), (indptr[1:].astype(np.int64)[None]
+                                                  + nnz * np.arange(k)[:, None]).ravel()])
+    return sp.csc_matrix((data.ravel(), idx, ptr), shape=(m, n))
 
 
 def _row_duals(layout: _Layout, z: np.ndarray, m: int) -> np.ndarray:
