@@ -10,6 +10,9 @@ before the modulation (`saturate_attraction`) removes the collision of the four 
 Table II r = 0.1). With ten robots at Table I the output stage's 0.6 m/s clip (most robots
 then share one speed) and the simultaneous update make them arrive together; the public code
 moves its robots one after another, which breaks that symmetry.
+
+The minimal reproduction takes three robots (one squeezed between two, from a Table II state):
+no two robots collide under the preset, and only clipping f avoids the collision of the three.
 """
 
 from __future__ import annotations
@@ -103,3 +106,120 @@ def test_at_table_one_the_simultaneous_update_and_the_output_clip_make_the_rest(
     assert _table1(clipped, sequential=True) == "converged"
     assert _table1({**clipped, "code_output_filter": False}, sequential=False) == "converged"
     assert _table1({}, sequential=True) == "collision"  # f unclipped: collides either way
+
+
+# --- the minimal reproduction: three robots of Table II at r = 0.1 -------------------------
+# Robots 8, 9 and 18 of Table II r = 0.1, seed 14, under the preset, 3 s in (step 60; robot 9
+# squeezed between 8 and 18, all three moving toward targets 1-2 m away), rounded to 0.1 mm.
+_SQUEEZE = {
+    "poses": [[0.7530, 0.6096, -0.2448], [0.5697, 0.7457, 0.6954], [0.3706, 0.6511, 1.4909]],
+    "velocities": [[-0.3312, -0.5000, -1.3986], [-0.2269, -0.5552, -0.9816],
+                   [0.0673, -0.5961, 1.5000]],
+    "targets": [[-1.0, 0.0, np.pi / 6], [0.0, 0.0, np.pi / 6], [1.0, -np.sqrt(3.0), np.pi / 6]],
+}
+
+
+def _squeeze(extra: dict, robots=(0, 1, 2), sequential: bool = False, steps: int = 400):
+    """Table II's hexagons (r = 0.1, b = 0.15, dt = 0.05, v_max 0.6) from `_SQUEEZE` (only
+    `robots`); (outcome, step, per step the smallest closing speed of robots 0 and 1 at
+    their nearest pair)."""
+    from coord.sim.geometry import regular_polygon
+    from coord.sim.world import World, limit_acceleration, wrap_angle
+
+    keys, scen = presets.expand("dsm", {"preset": "public_code", **extra})
+    sel = list(robots)
+    n = len(sel)
+    world = World(polygons=[regular_polygon(6, 0.1)] * n,
+                  poses=np.array(_SQUEEZE["poses"])[sel],
+                  targets=np.array(_SQUEEZE["targets"])[sel], v_max=np.full(n, 0.6),
+                  omega_max=np.full(n, 6.0), sensing_radius=np.full(n, 2.0),
+                  buffer=np.full(n, 0.15), velocities=np.array(_SQUEEZE["velocities"])[sel],
+                  accel_max=scen["accel_max"], alpha_max=scen["alpha_max"])
+    dt = world.dt = 0.05
+    ctrl = make_controller("dsm", presets.strip(keys))
+    ctrl.reset(world, np.random.default_rng(0))
+    cw = CollisionWorld(world.polygons)
+    for k in range(steps):
+        cmd = ctrl.command(world, k * dt).velocities
+        if not sequential:
+            world.step(cmd, dt)
+        for i in range(n) if sequential else ():  # the public code's loop: one after another
+            v = limit_acceleration(world.saturate(ctrl.command(world, k * dt).velocities),
+                                   world.velocities, world.accel_max * dt,
+                                   world.alpha_max * dt)[i]
+            world.velocities[i] = v
+            world.poses[i] = world.poses[i] + dt * v
+            world.poses[i, 2] = wrap_angle(world.poses[i, 2])
+        cw.set_poses(world.poses)
+        if cw.min_distance() <= 1e-9:
+            return "collision", k
+        if world.converged().all():
+            return "converged", k
+    return "deadlock", steps
+
+
+def _fusion_at_contact(extra: dict):
+    """At the first step of `_SQUEEZE`: for robot 0's control point nearest robot 1, (|f| (1),
+    the point's desired velocity (13) along the normal n away from robot 1, the fused
+    robot's unlimited linear speed (17), the closing speed of the pair after the speed limit)."""
+    from coord.controllers.ds.fields import rigid_body_wls
+    from coord.sim.geometry import regular_polygon
+    from coord.sim.world import World
+
+    keys, scen = presets.expand("dsm", {"preset": "public_code", **extra})
+    world = World(polygons=[regular_polygon(6, 0.1)] * 3, poses=np.array(_SQUEEZE["poses"]),
+                  targets=np.array(_SQUEEZE["targets"]), v_max=np.full(3, 0.6),
+                  omega_max=np.full(3, 6.0), sensing_radius=np.full(3, 2.0),
+                  buffer=np.full(3, 0.15), velocities=np.array(_SQUEEZE["velocities"]),
+                  accel_max=scen["accel_max"], alpha_max=scen["alpha_max"])
+    world.dt = 0.05
+    ctrl = make_controller("dsm", presets.strip(keys))
+    ctrl.reset(world, np.random.default_rng(0))
+    prox = sense(world)
+    xdot, weight = ctrl.point_velocities(world, prox)
+    cmd = ctrl.command(world, 0.0).velocities
+    rows = np.flatnonzero((prox.robot == 0) & (prox.neighbor == 1))
+    r = rows[np.argmin(prox.distance[rows])]
+    p, n = prox.point[r], prox.normal[r]
+
+    def at(i, x):
+        o = x - world.poses[i, :2]
+        return cmd[i, :2] + cmd[i, 2] * np.array([-o[1], o[0]])
+
+    xi = rigid_body_wls(prox.points, world.control_owner, world.poses[:, :2], xdot, weight,
+                        world.n)
+    f = ctrl.attractors[p] - prox.points[p]
+    closing = -(at(0, prox.points[p]) - at(1, prox.closest[r])) @ n
+    return np.hypot(*f), xdot[p] @ n, np.hypot(*xi[0, :2]), closing
+
+
+def test_three_robots_collide_through_the_unbounded_attraction_alone():
+    """(a) Under the preset the squeezed three collide within 0.25 s; (b) clipping f (1) to
+    v_max (`saturate_attraction`) alone avoids it, and turning off any one of the public
+    code's other departures, or the emergency push, does not; two of the three alone never
+    collide (no two-robot state of this kind does: the squeeze needs a third); (c) the
+    public code's one-after-another update does not avoid it either."""
+    outcome, step = _squeeze({})
+    assert outcome == "collision" and step < 5
+    assert _squeeze({"saturate_attraction": True})[0] == "converged"
+    for other in ({"emergency_gamma": None}, {"code_output_filter": False},
+                  {"stop_when_converged": False}, {"modulation_cutoff": None},
+                  {"radial_basis": False}, {"no_tail_effect": False},
+                  {"neighbor_velocity": "none"}, {"combine": "linear"}):
+        assert _squeeze(other)[0] == "collision", other
+    for pair in ((0, 1), (1, 2), (0, 2)):
+        assert _squeeze({}, robots=pair)[0] == "converged", pair
+    assert _squeeze({}, sequential=True)[0] == "collision"
+    assert _squeeze({"saturate_attraction": True}, sequential=True)[0] == "converged"
+
+
+def test_the_push_drowns_in_the_fused_speed_of_the_unbounded_attraction():
+    """At robot 8's point nearest robot 9: the emergency push leaves the point's desired
+    velocity ~1 m/s away from 9, but inside a fused robot speed of ~3.6 m/s (f ~1.9 m/s,
+    stretched by lambda_e ~ 2 around the neighbours) that the 0.6 m/s limit scales by ~1/6,
+    so the pair still closes; with f clipped the fused speed is ~1.1 m/s and it opens."""
+    f, push, speed, closing = _fusion_at_contact({})
+    assert 1.5 < f < 2.5 and push > 0.6
+    assert speed > 3.0 and closing > 0.1
+    f, push, speed, closing = _fusion_at_contact({"saturate_attraction": True})
+    assert push > 0.6 and speed < 1.5 and closing < 0.0
