@@ -119,10 +119,11 @@ _SQUEEZE = {
 }
 
 
-def _squeeze(extra: dict, robots=(0, 1, 2), sequential: bool = False, steps: int = 400):
+def _squeeze(extra: dict, robots=(0, 1, 2), sequential: bool = False, steps: int = 400,
+             control_points_only: bool = False):
     """Table II's hexagons (r = 0.1, b = 0.15, dt = 0.05, v_max 0.6) from `_SQUEEZE` (only
-    `robots`); (outcome, step, per step the smallest closing speed of robots 0 and 1 at
-    their nearest pair)."""
+    `robots`): (outcome, step). `control_points_only`: a collision is a control point inside
+    another robot (the public code's test), else any contact."""
     from coord.sim.geometry import regular_polygon
     from coord.sim.world import World, limit_acceleration, wrap_angle
 
@@ -151,11 +152,26 @@ def _squeeze(extra: dict, robots=(0, 1, 2), sequential: bool = False, steps: int
             world.poses[i] = world.poses[i] + dt * v
             world.poses[i, 2] = wrap_angle(world.poses[i, 2])
         cw.set_poses(world.poses)
-        if cw.min_distance() <= 1e-9:
+        hit = _control_point_inside(world) if control_points_only else cw.min_distance() <= 1e-9
+        if hit:
             return "collision", k
         if world.converged().all():
             return "converged", k
     return "deadlock", steps
+
+
+def _control_point_inside(world) -> bool:
+    """Some control point strictly inside another (convex) robot: the public code's test."""
+    pts = world.control_world()
+    ea, eb = world.shapes.world_edges(world.poses)
+    for i in range(world.n):
+        own = pts[world.control_owner == i]
+        for k in set(range(world.n)) - {i}:
+            e, a = eb[k] - ea[k], own[:, None, :] - ea[k][None]
+            cross = e[None, :, 0] * a[..., 1] - e[None, :, 1] * a[..., 0]
+            if ((cross > 0).all(1) | (cross < 0).all(1)).any():
+                return True
+    return False
 
 
 def _fusion_at_contact(extra: dict):
@@ -197,8 +213,10 @@ def test_three_robots_collide_through_the_unbounded_attraction_alone():
     """(a) Under the preset the squeezed three collide within 0.25 s; (b) clipping f (1) to
     v_max (`saturate_attraction`) alone avoids it, and turning off any one of the public
     code's other departures, or the emergency push, does not; two of the three alone never
-    collide (no two-robot state of this kind does: the squeeze needs a third); (c) the
-    public code's one-after-another update does not avoid it either."""
+    collide (no two-robot state of this kind does: the squeeze needs a third); (c) neither
+    of the public code's documented departures we do not emulate explains the paper's 0 %:
+    its one-after-another update collides too, and its collision test (control points only)
+    sees the contact within a step."""
     outcome, step = _squeeze({})
     assert outcome == "collision" and step < 5
     assert _squeeze({"saturate_attraction": True})[0] == "converged"
@@ -211,6 +229,8 @@ def test_three_robots_collide_through_the_unbounded_attraction_alone():
         assert _squeeze({}, robots=pair)[0] == "converged", pair
     assert _squeeze({}, sequential=True)[0] == "collision"
     assert _squeeze({"saturate_attraction": True}, sequential=True)[0] == "converged"
+    assert _squeeze({}, control_points_only=True) in (("collision", step),
+                                                      ("collision", step + 1))
 
 
 def test_the_push_drowns_in_the_fused_speed_of_the_unbounded_attraction():
