@@ -176,7 +176,8 @@ class VPFMQP(VPFM):
                 xi[i] = x[:3]
             else:
                 fallbacks += 1  # the safe command: stop
-            slack = float(max(x[slack_at])) if x is not None and slack_at else 0.0
+            slack = 0.0 if x is None or not slack_at else float(
+                x[slack_at[0]] if len(slack_at) == 1 else max(x[slack_at]))
             calls.append({"robot": i, "status": sol.status.name, "build_s": sol.build_time_s,
                           "solve_s": sol.solve_time_s, "iterations": sol.iterations,
                           "slack": slack})

@@ -50,6 +50,8 @@ def barrier_rows(cfg: BarrierConfig, ctx, i: np.ndarray, d: np.ndarray, n: np.nd
     world, lay = ctx.world, ctx.layout
     if world.dt is None:
         raise ValueError("vpfm_qp's barrier rows need world.dt (set by the simulation)")
+    if not len(d):  # nothing sensed: no rows (what the arithmetic below gives, sooner)
+        return Barrier(np.zeros((0, ctx.n_vars)), np.zeros(0), np.asarray(i, np.int64))
     if not selected:
         keep = nearest(i, d, world.n, cfg.max_rows)
         i, d, n, p_i, v_k = i[keep], d[keep], n[keep], p_i[keep], v_k[keep]
