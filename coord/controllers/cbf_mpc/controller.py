@@ -25,7 +25,9 @@ lam_x, lam_g; for IPOPT mu_init 1e-4, at most `warm_max_iter` iterations) and re
 only if that fails. A failed solve (no success, or an exception) is recorded in the step's
 solver_calls (status, native status, iterations, solve_s, and python_s: the robot's work
 around the solve, of it select_s for the neighbour selection) and that robot commands zero
-(brakes) for the step.
+(brakes) for the step. The robots' NLPs of a step are independent (each reads only its own
+previous solution): with several cores they are solved in parallel by forked solver
+processes (`cbf_mpc.pool`, `COORD_NLP_WORKERS`) with the same results as in turn.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ import numpy as np
 from coord.controllers.base import Command, StepInfo, register, renamed
 from coord.controllers.cbf_mpc.dual import Piece, dual_distance
 from coord.controllers.cbf_mpc.nlp import CBFMPCConfig, cached_problem, rhs_terms
+from coord.controllers.cbf_mpc.pool import SolvePool, run_attempts, worker_count
 from coord.sim.collision import convex_pieces
 from coord.sim.geometry import wrap_angle
 from coord.sim.world import World
@@ -58,6 +61,18 @@ class CBFMPC:
 
     def __init__(self, cfg: CBFMPCConfig):
         self.cfg = cfg
+        self.pool: SolvePool | None = None
+
+    @property
+    def workers(self) -> int:
+        """Solver processes of this episode (1: the robots' NLPs solved in turn here)."""
+        return 1 if self.pool is None else self.pool.workers
+
+    def close(self) -> None:
+        """Stop the solver processes, if any."""
+        if self.pool is not None:
+            self.pool.close()
+            self.pool = None
 
     def reset(self, world: World, rng: np.random.Generator) -> None:
         cfg = self.cfg
@@ -87,6 +102,9 @@ class CBFMPC:
         one = self.pieces[0][0]
         dual_distance(one, np.zeros(3), one, np.array([9.0, 0.0, 0.0]))  # loads the numba kernel
         self.build_s = time.perf_counter() - t0
+        self.close()
+        workers = worker_count(world.n)  # forked after the build: the workers inherit it
+        self.pool = SolvePool(self.problems, workers) if workers > 1 else None
         self.slot_owner = [[-1] * k_slots for _ in range(world.n)]
         self.warm: list[dict | None] = [None] * world.n
         self.u_prev = np.zeros((world.n, 3))
@@ -185,7 +203,9 @@ class CBFMPC:
             x0[prob.x_idx[1:]] = np.hstack([path, u])
         return x0, lam_x, lam_g, path
 
-    def _solve(self, world: World, i: int, cache: dict) -> tuple[np.ndarray, dict]:
+    def _prepare(self, world: World, i: int, cache: dict) -> tuple[list, dict]:
+        """Robot i's NLP arguments: its solve attempts [(solver kind, arguments)] and what
+        `_finish` needs."""
         cfg, prob = self.cfg, self.problems[i]
         nc, mm = prob.nc, prob.m_max
         t_py = time.perf_counter()
@@ -250,22 +270,22 @@ class CBFMPC:
         self.last_args = {"x0": x0, "p": par, "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
         if self.record_args is not None:
             self.record_args.append((i, {k: v.copy() for k, v in self.last_args.items()}))
-        t0, c0 = time.perf_counter(), time.process_time()
-        py_s = t0 - t_py
-        attempts = ["warm", "cold"] if warm is not None and "warm" in prob.solvers else ["cold"]
-        iters = 0
-        for kind in attempts:
-            extra = {"lam_x0": lam_x, "lam_g0": lam_g} if kind == "warm" else {}
-            out = prob.backend.solve(prob.solvers[kind], dict(self.last_args, **extra), prob)
-            iters += out.iterations
-            if out.ok:
-                break
-        solve_s, cpu_s = time.perf_counter() - t0, time.process_time() - c0
+        py_s = time.perf_counter() - t_py
+        kinds = ["warm", "cold"] if warm is not None and "warm" in prob.solvers else ["cold"]
+        attempts = [(kind, dict(self.last_args, lam_x0=lam_x, lam_g0=lam_g) if kind == "warm"
+                     else self.last_args) for kind in kinds]
+        return attempts, {"owners": owners, "python_s": py_s, "select_s": t_sel}
+
+    def _finish(self, i: int, res: dict, ctx: dict) -> tuple[np.ndarray, dict]:
+        """Robot i's command and solver call from its solve result (`pool.run_attempts`)."""
+        prob, owners = self.problems[i], ctx["owners"]
+        out, solve_s = res["out"], res["solve_s"]
         self.solve_s.append(solve_s)
         call = {"robot": i, "status": out.status, "return_status": out.native,
                 "success": out.ok, "build_s": self.pending_build[i], "solve_s": solve_s,
-                "cpu_s": cpu_s, "iterations": iters, "python_s": py_s, "select_s": t_sel,
-                "attempts": attempts[:attempts.index(kind) + 1],
+                "cpu_s": res["cpu_s"], "iterations": res["iterations"],
+                "python_s": ctx["python_s"], "select_s": ctx["select_s"],
+                "attempts": res["attempts"],
                 "slots": sum(o is not None for o in owners), "slack": 0.0}
         self.pending_build[i] = 0.0
         if not out.ok:
@@ -288,8 +308,18 @@ class CBFMPC:
         info = StepInfo()
         out = np.zeros((world.n, 3))
         cache: dict = {}
+        ctxs, results = [], {}
+        for i in range(world.n):  # with a pool, robot i solves while i + 1 is assembled
+            attempts, ctx = self._prepare(world, i, cache)
+            ctxs.append(ctx)
+            if self.pool is None:
+                results[i] = run_attempts(self.problems[i], attempts)
+            else:
+                self.pool.submit(i, attempts)
+        if self.pool is not None:
+            results = self.pool.results()
         for i in range(world.n):
-            out[i], call = self._solve(world, i, cache)
+            out[i], call = self._finish(i, results[i], ctxs[i])
             info.solver_calls.append(call)
             info.fallbacks += not call["success"]
         self.u_prev = out.copy()
