@@ -79,12 +79,17 @@ def time_case(case: Case, method: str = "vpfm", steps: int = 300, seed: int = 0,
             if guard.any_collision():
                 times = times[:k + 1]
                 break
+    workers = int(getattr(ctrl, "workers", 1))  # solver processes (CBF-MPC's pool)
+    if hasattr(ctrl, "close"):
+        ctrl.close()
     row = {"case": case.name, "method": method, "n_robots": world.n, "steps": len(times),
            "tpi_median_s": float(np.median(times)), "tpi_mean_s": float(times.mean()),
            "tpi_p95_s": float(np.percentile(times, 95))}
     if solves:
         row["solve_median_s"] = float(np.median(solves))
-        row["solve_share"] = float(np.sum(solves) / times.sum())  # of the controller time
+        # of the controller time, on each of its solver processes
+        row["solve_share"] = float(np.sum(solves) / (times.sum() * workers))
+        row["workers"] = workers
     if python:
         row["python_median_s"] = float(np.median(python))
         row["python_share"] = float(np.sum(python) / times.sum())
@@ -122,8 +127,10 @@ def format_rows(rows: list[dict[str, Any]]) -> str:
                      + (f"  {vs[0]:.0f}-{vs[1]:.0f}x faster" if vs else "")
                      + (f"  median solve per robot {1e3 * r['solve_median_s']:.1f} ms"
                         if "solve_median_s" in r else "")
-                     + (f" ({100 * r['solve_share']:.0f} % of the time in solves, "
-                        f"{100 * r['python_share']:.0f} % in the work around them)"
+                     + (f" ({100 * r['solve_share']:.0f} % of the time in solves"
+                        + (f" on each of {r['workers']} solver processes"
+                           if r.get("workers", 1) > 1 else "")
+                        + f", {100 * r['python_share']:.0f} % in the work around them)"
                         if "python_share" in r else ""))
     if solve_note:
         lines.append("(median solve per robot: the median of the per-robot solver calls)")

@@ -1,0 +1,70 @@
+"""CBF-MPC's parallel solves (`cbf_mpc.pool`): the same commands and solver calls as solving
+the robots in turn, and the worker count from COORD_NLP_WORKERS."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from coord.controllers import make_controller
+from coord.controllers.cbf_mpc import pool
+from coord.errors import CoordError
+from coord.sim.geometry import rectangle
+from coord.sim.world import World
+
+FAST = {"horizon": 6, "cbf_steps": 3}
+SAME = ("status", "return_status", "success", "iterations", "attempts", "slots", "slack")
+
+
+def _crossing(n: int = 4) -> World:
+    """`n` squares on a circle of radius 0.5 m (0.2-0.3 m gaps), each heading for the
+    opposite point: the barrier rows bind from the first step."""
+    a = 2 * np.pi * np.arange(n) / n
+    c = 0.5 * np.column_stack([np.cos(a), np.sin(a)])
+    w = World(polygons=[rectangle(0.3, 0.3)] * n, poses=np.column_stack([c, np.zeros(n)]),
+              targets=np.column_stack([-c, np.zeros(n)]), v_max=np.full(n, 0.8),
+              omega_max=np.full(n, 2.0), sensing_radius=np.full(n, 2.0),
+              buffer=np.full(n, 0.1))
+    w.dt = 0.1
+    return w
+
+
+def _episode(monkeypatch, workers: str, options: dict, steps: int = 6):
+    monkeypatch.setenv(pool.ENV, workers)
+    world = _crossing()
+    ctrl = make_controller("cbf_mpc", {**FAST, **options})
+    ctrl.reset(world, np.random.default_rng(0))
+    used = ctrl.workers
+    commands, calls = [], []
+    for k in range(steps):
+        cmd = ctrl.command(world, k * world.dt)
+        commands.append(cmd.velocities.copy())
+        calls += cmd.info.solver_calls
+        world.step(cmd.velocities, world.dt)
+    ctrl.close()
+    return used, np.array(commands), calls
+
+
+@pytest.mark.parametrize("options", [{}, {"warm_start": True}], ids=["cold", "warm"])
+def test_parallel_solves_give_the_serial_commands_bit_for_bit(monkeypatch, options):
+    n1, serial, calls1 = _episode(monkeypatch, "1", options)
+    n2, parallel, calls2 = _episode(monkeypatch, "2", options)
+    assert (n1, n2) == (1, 2)
+    assert np.abs(serial).max() > 0.05  # the robots move: a real comparison
+    np.testing.assert_array_equal(parallel, serial)
+    assert [c["robot"] for c in calls2] == [c["robot"] for c in calls1]
+    for a, b in zip(calls1, calls2):
+        assert {k: a[k] for k in SAME} == {k: b[k] for k in SAME}
+
+
+def test_worker_count_from_the_environment(monkeypatch):
+    monkeypatch.setenv(pool.ENV, "3")
+    assert pool.worker_count(10) == 3
+    assert pool.worker_count(2) == 2  # at most one per robot
+    monkeypatch.setenv(pool.ENV, "auto")
+    monkeypatch.setattr(pool.mp, "parent_process", lambda: object())  # an executor's worker
+    assert pool.worker_count(10) == 1
+    for bad in ("0", "two", "-1"):
+        monkeypatch.setenv(pool.ENV, bad)
+        with pytest.raises(CoordError, match=pool.ENV):
+            pool.worker_count(10)
