@@ -68,3 +68,16 @@ def test_worker_count_from_the_environment(monkeypatch):
         monkeypatch.setenv(pool.ENV, bad)
         with pytest.raises(CoordError, match=pool.ENV):
             pool.worker_count(10)
+
+
+def test_closing_mid_step_stops_the_solver_processes(monkeypatch):
+    monkeypatch.setenv(pool.ENV, "2")
+    world = _crossing()
+    ctrl = make_controller("cbf_mpc", FAST)
+    ctrl.reset(world, np.random.default_rng(0))
+    procs = list(ctrl.pool.procs)
+    assert len(procs) == 2 and all(p.is_alive() for p in procs)
+    for i in range(world.n):  # a step abandoned before its results are read (a timeout)
+        ctrl.pool.submit(i, ctrl._prepare(world, i, {})[0])
+    ctrl.close()
+    assert ctrl.workers == 1 and not any(p.is_alive() for p in procs)

@@ -34,7 +34,9 @@ def worker_count(n_robots: int) -> int:
     if raw == "auto":
         if mp.parent_process() is not None or "fork" not in mp.get_all_start_methods():
             return 1
-        return max(1, min(len(os.sched_getaffinity(0)), n_robots))
+        cores = (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+                 else os.cpu_count() or 1)
+        return max(1, min(cores, n_robots))
     try:
         n = int(raw)
     except ValueError:
@@ -60,12 +62,15 @@ def run_attempts(prob: Any, attempts: list[tuple[str, dict]]) -> dict[str, Any]:
 
 
 def _serve(conn: Connection, problems: list[Any]) -> None:  # pragma: no cover (child)
-    while True:
-        msg = conn.recv()
-        if msg is None:
-            return
-        i, attempts = msg
-        conn.send((i, run_attempts(problems[i], attempts)))
+    try:
+        while True:
+            msg = conn.recv()
+            if msg is None:
+                return
+            i, attempts = msg
+            conn.send((i, run_attempts(problems[i], attempts)))
+    except (EOFError, BrokenPipeError, KeyboardInterrupt):
+        return  # the controller is gone (closed, interrupted or timed out mid-step)
 
 
 class SolvePool:
