@@ -316,6 +316,8 @@ def test_bench_runs_the_named_cases_and_reports_solver_times(capsys) -> None:
                                                         ("antipodal_10", "cbf_mpc")]
     assert "solve_median_s" not in rows[0]  # VPFM calls no solver
     assert 0 < rows[1]["solve_median_s"] <= rows[1]["tpi_median_s"]
+    # the share of each solver process's time (CBF-MPC solves on COORD_NLP_WORKERS processes)
+    assert rows[1]["workers"] >= 1 and 0 < rows[1]["solve_share"] <= 1.0
 
 
 def test_bench_unknown_case_is_one_line_naming_it(capsys) -> None:
