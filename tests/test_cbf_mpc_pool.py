@@ -61,6 +61,9 @@ def test_worker_count_from_the_environment(monkeypatch):
     monkeypatch.setenv(pool.ENV, "3")
     assert pool.worker_count(10) == 3
     assert pool.worker_count(2) == 2  # at most one per robot
+    monkeypatch.setattr(pool.mp, "current_process", lambda: type("P", (), {"daemon": True}))
+    assert pool.worker_count(10) == 1  # a daemonic process may not start solver processes
+    monkeypatch.undo()
     monkeypatch.setenv(pool.ENV, "auto")
     monkeypatch.setattr(pool.mp, "parent_process", lambda: object())  # an executor's worker
     assert pool.worker_count(10) == 1

@@ -11,7 +11,8 @@ How many processes: the environment variable `COORD_NLP_WORKERS` (a positive int
 `auto`, the default). `auto` is one per usable core (at most one per robot) in a process of
 its own, and 1 (serial, no pool) inside a worker process of a parallel executor, whose
 episodes already use the cores (`coord sweep --jobs N`). It is an execution setting like
-`--jobs`: not part of the controller config, since it does not change what is computed.
+`--jobs`: not part of the controller config, since it does not change what is computed. A
+daemonic process (which may not start processes) always solves in turn.
 """
 
 from __future__ import annotations
@@ -42,7 +43,9 @@ def worker_count(n_robots: int) -> int:
     except ValueError:
         n = 0
     if n < 1:
-        raise CoordError(f"{ENV}: must be a positive integer or 'auto', got {raw!r}", field=ENV)
+        raise CoordError(f"must be a positive integer or 'auto', got {raw!r}", field=ENV)
+    if mp.current_process().daemon:  # a daemonic process may not start processes
+        return 1
     return min(n, max(n_robots, 1))
 
 
