@@ -25,7 +25,9 @@ lam_x, lam_g; for IPOPT mu_init 1e-4, at most `warm_max_iter` iterations) and re
 only if that fails. A failed solve (no success, or an exception) is recorded in the step's
 solver_calls (status, native status, iterations, solve_s, and python_s: the robot's work
 around the solve, of it select_s for the neighbour selection) and that robot commands zero
-(brakes) for the step.
+(brakes) for the step. The robots' NLPs of a step are independent (each reads only its own
+previous solution): with several cores they are solved in parallel by forked solver
+processes (`cbf_mpc.pool`, `COORD_NLP_WORKERS`) with the same results as in turn.
 """
 
 from __future__ import annotations
@@ -37,6 +39,8 @@ import numpy as np
 from coord.controllers.base import Command, StepInfo, register, renamed
 from coord.controllers.cbf_mpc.dual import Piece, dual_distance
 from coord.controllers.cbf_mpc.nlp import CBFMPCConfig, cached_problem, rhs_terms
+from coord.controllers.cbf_mpc.pool import SolvePool, run_attempts, worker_count
+from coord.controllers.cbf_mpc.sensing import Sensing
 from coord.sim.collision import convex_pieces
 from coord.sim.geometry import wrap_angle
 from coord.sim.world import World
@@ -53,11 +57,23 @@ def _pieces(vertices_list: list[np.ndarray]) -> list[Piece]:
 
 @register("cbf_mpc", CBFMPCConfig, legacy=("solver",),
           translate=renamed({"solver": "nlp_solver"}))  # `solver`: its name before back-ends
-class CBFMPC:
+class CBFMPC(Sensing):
     """Decentralized duality-based CBF-MPC: one NLP per robot, solved in turn each step."""
 
     def __init__(self, cfg: CBFMPCConfig):
         self.cfg = cfg
+        self.pool: SolvePool | None = None
+
+    @property
+    def workers(self) -> int:
+        """Solver processes of this episode (1: the robots' NLPs solved in turn here)."""
+        return 1 if self.pool is None else self.pool.workers
+
+    def close(self) -> None:
+        """Stop the solver processes, if any."""
+        if self.pool is not None:
+            self.pool.close()
+            self.pool = None
 
     def reset(self, world: World, rng: np.random.Generator) -> None:
         cfg = self.cfg
@@ -87,85 +103,15 @@ class CBFMPC:
         one = self.pieces[0][0]
         dual_distance(one, np.zeros(3), one, np.array([9.0, 0.0, 0.0]))  # loads the numba kernel
         self.build_s = time.perf_counter() - t0
+        self.close()
+        workers = worker_count(world.n)  # forked after the build: the workers inherit it
+        self.pool = SolvePool(self.problems, workers) if workers > 1 else None
         self.slot_owner = [[-1] * k_slots for _ in range(world.n)]
         self.warm: list[dict | None] = [None] * world.n
         self.u_prev = np.zeros((world.n, 3))
         self.dt, self.t_prev = cfg.dt, None
         self.solve_s: list[float] = []
         self.record_args: list | None = None  # a list: every NLP's arguments are appended
-
-    # --- sensing -------------------------------------------------------------------------
-    def _pair(self, world: World, i: int, j: int, cache: dict) -> tuple:
-        """Piece-pair distances (P_i, P_j) and duals of robots i, j (computed once per step)."""
-        if (j, i) in cache:
-            d, lam, mu = cache[j, i]  # lam on j's pieces, mu on i's: swap the roles
-            pj, pi = d.shape
-            return (d.T, [[mu[q][p] for q in range(pj)] for p in range(pi)],
-                    [[lam[q][p] for q in range(pj)] for p in range(pi)])
-        pi, pj = self.pieces[i], self.pieces[j]
-        d = np.empty((len(pi), len(pj)))
-        lam = [[None] * len(pj) for _ in pi]
-        mu = [[None] * len(pj) for _ in pi]
-        for a, qa in enumerate(pi):
-            for b, qb in enumerate(pj):
-                d[a, b], lam[a][b], mu[a][b] = dual_distance(qa, world.poses[i], qb, world.poses[j])
-        cache[i, j] = (d, lam, mu)
-        return d, lam, mu
-
-    def _slots(self, world: World, i: int, cache: dict) -> list[tuple]:
-        """Per slot: None (inactive) or (obstacle piece, its pose, its velocity, h0 (P_i,)
-        distances to robot i's pieces, their duals lam[p], mu[p], owner key)."""
-        out: list[tuple | None] = []
-        if not self.cfg.barrier:
-            return out
-        r_sen = float(world.sensing_radius[i])
-        near = []
-        reach = r_sen + world.polygons[i].circumradius
-        for j in range(world.n):
-            if j == i or (np.hypot(*(world.poses[j, :2] - world.poses[i, :2]))
-                          > reach + world.polygons[j].circumradius):
-                continue
-            d, lam, mu = self._pair(world, i, j, cache)
-            if d.min() <= r_sen:
-                near.append((float(d.min()), j, d, lam, mu))
-        near.sort(key=lambda r: r[0])
-        near = near[:self.k_slots]
-        chosen = {r[1]: r for r in near}
-        owner = self.slot_owner[i]
-        for s, j in enumerate(owner):  # sticky: keep a slot while its robot stays chosen
-            if j not in chosen:
-                owner[s] = -1
-        for r in near:
-            if r[1] not in owner:
-                owner[owner.index(-1)] = r[1]
-        zero = np.zeros(3)
-        for j in owner:
-            for q in range(self.p_max):
-                if j < 0 or q >= len(self.pieces[j]):
-                    out.append(None)
-                    continue
-                _, _, d, lam, mu = chosen[j]
-                piece = self.pieces[j][q]
-                vel = world.velocities[j] if self.cfg.prediction == "constant_velocity" else zero
-                out.append((piece, world.poses[j], vel, d[:, q],
-                            [lam[p][q] for p in range(len(lam))],
-                            [mu[p][q] for p in range(len(mu))], (j, q)))
-        for w, piece in enumerate(self.walls):
-            res = [dual_distance(own, world.poses[i], piece, zero) for own in self.pieces[i]]
-            h0 = np.array([r[0] for r in res])
-            out.append(None if h0.min() > r_sen else
-                       (piece, zero, zero, h0, [r[1] for r in res], [r[2] for r in res],
-                        ("wall", w)))
-        if self.user_piece is not None:  # moving, non-reactive: predicted at constant velocity
-            upose = np.r_[world.user.position, 0.0]
-            uvel = np.r_[world.user.velocity, 0.0]
-            res = [dual_distance(own, world.poses[i], self.user_piece, upose)
-                   for own in self.pieces[i]]
-            h0 = np.array([r[0] for r in res])
-            out.append(None if h0.min() > r_sen else
-                       (self.user_piece, upose, uvel, h0, [r[1] for r in res],
-                        [r[2] for r in res], ("user", 0)))
-        return out
 
     # --- one robot -------------------------------------------------------------------------
     def _guess(self, prob, i: int, pose: np.ndarray) -> tuple:
@@ -185,7 +131,9 @@ class CBFMPC:
             x0[prob.x_idx[1:]] = np.hstack([path, u])
         return x0, lam_x, lam_g, path
 
-    def _solve(self, world: World, i: int, cache: dict) -> tuple[np.ndarray, dict]:
+    def _prepare(self, world: World, i: int, cache: dict) -> tuple[list, dict]:
+        """Robot i's NLP arguments: its solve attempts [(solver kind, arguments)] and what
+        `_finish` needs."""
         cfg, prob = self.cfg, self.problems[i]
         nc, mm = prob.nc, prob.m_max
         t_py = time.perf_counter()
@@ -250,22 +198,22 @@ class CBFMPC:
         self.last_args = {"x0": x0, "p": par, "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
         if self.record_args is not None:
             self.record_args.append((i, {k: v.copy() for k, v in self.last_args.items()}))
-        t0, c0 = time.perf_counter(), time.process_time()
-        py_s = t0 - t_py
-        attempts = ["warm", "cold"] if warm is not None and "warm" in prob.solvers else ["cold"]
-        iters = 0
-        for kind in attempts:
-            extra = {"lam_x0": lam_x, "lam_g0": lam_g} if kind == "warm" else {}
-            out = prob.backend.solve(prob.solvers[kind], dict(self.last_args, **extra), prob)
-            iters += out.iterations
-            if out.ok:
-                break
-        solve_s, cpu_s = time.perf_counter() - t0, time.process_time() - c0
+        py_s = time.perf_counter() - t_py
+        kinds = ["warm", "cold"] if warm is not None and "warm" in prob.solvers else ["cold"]
+        attempts = [(kind, dict(self.last_args, lam_x0=lam_x, lam_g0=lam_g) if kind == "warm"
+                     else self.last_args) for kind in kinds]
+        return attempts, {"owners": owners, "python_s": py_s, "select_s": t_sel}
+
+    def _finish(self, i: int, res: dict, ctx: dict) -> tuple[np.ndarray, dict]:
+        """Robot i's command and solver call from its solve result (`pool.run_attempts`)."""
+        prob, owners = self.problems[i], ctx["owners"]
+        out, solve_s = res["out"], res["solve_s"]
         self.solve_s.append(solve_s)
         call = {"robot": i, "status": out.status, "return_status": out.native,
                 "success": out.ok, "build_s": self.pending_build[i], "solve_s": solve_s,
-                "cpu_s": cpu_s, "iterations": iters, "python_s": py_s, "select_s": t_sel,
-                "attempts": attempts[:attempts.index(kind) + 1],
+                "cpu_s": res["cpu_s"], "iterations": res["iterations"],
+                "python_s": ctx["python_s"], "select_s": ctx["select_s"],
+                "attempts": res["attempts"],
                 "slots": sum(o is not None for o in owners), "slack": 0.0}
         self.pending_build[i] = 0.0
         if not out.ok:
@@ -288,8 +236,18 @@ class CBFMPC:
         info = StepInfo()
         out = np.zeros((world.n, 3))
         cache: dict = {}
+        ctxs, results = [], {}
+        for i in range(world.n):  # with a pool, robot i solves while i + 1 is assembled
+            attempts, ctx = self._prepare(world, i, cache)
+            ctxs.append(ctx)
+            if self.pool is None:
+                results[i] = run_attempts(self.problems[i], attempts)
+            else:
+                self.pool.submit(i, attempts)
+        if self.pool is not None:
+            results = self.pool.results()
         for i in range(world.n):
-            out[i], call = self._solve(world, i, cache)
+            out[i], call = self._finish(i, results[i], ctxs[i])
             info.solver_calls.append(call)
             info.fallbacks += not call["success"]
         self.u_prev = out.copy()
