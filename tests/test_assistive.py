@@ -152,6 +152,8 @@ def test_recovery_time_is_measured_from_the_end_of_the_event():
     (CLEAR, ["user_y=[-3.0, 1.0]"], "user_y"),
     (CLEAR, ["user_x=[-6.0, 3.75]"], "user_x"),
     (CLEAR, ["attractors=moving"], "attractors"),
+    (CLEAR, ["avoid_side=left"], "avoid_side"),
+    (CLEAR, ["user_x=[-2.7, 3.75]"], "user_x"),  # its start disc 0.1 m from a table: < buffer
     (CLEAR, ["pieces=[[0.6, 0.55, 0.0, 0.0, 0.0], [0.5, 0.45, 0.3, 0.1, 0.0]]"], "pieces"),
     (ROOM, ["disturbance_duration=[-1.0, 2.0]"], "disturbance_duration"),
     (ROOM, ['events=[{kind = "push", piece = 0, t = 1.0, duration = -2.0}]'],
@@ -208,3 +210,51 @@ def test_bench_has_the_clear_way_case():
     (case,) = bench.select_cases(["clear_way_18"])
     row = bench.time_case(case, "vpfm", steps=5)
     assert row["n_robots"] == 18 and row["steps"] == 5 and row["tpi_median_s"] > 0
+
+
+def _lane_world(user_at=(-1.2, 0.0), velocity=(0.5, 0.0)):
+    w = _piece((0.0, 0.05, 0.0), (0.0, 0.05, 0.0))
+    w.user = UserDisc(0.25, np.array(user_at, float), np.array(velocity, float))
+    w.user_goal = np.array([2.5, 0.0])
+    return w
+
+
+def test_user_lane_rows_push_the_points_in_the_users_stretch_to_their_robots_side():
+    from coord.controllers.qp import constraints
+    from coord.sim.proximity import sense
+
+    (block,) = constraints.make_blocks([{"name": "user_lane", "look_ahead": 2.0}])
+    names = ("vx", "vy", "omega", "s", "s_lane")
+    w = _lane_world(user_at=(-0.9, 0.0))
+    ctx = constraints.Context(w, sense(w), {n: k for k, n in enumerate(names)}, len(names),
+                              False)
+    rows = block.rows(ctx)
+    pts = w.control_world()
+    inside = (pts[:, 0] >= -0.9) & (pts[:, 0] <= -0.9 + 1.0)  # 2 s at 0.5 m/s ahead
+    assert len(rows.lo) == inside.sum() > 0
+    # every row: e = +y (the piece's reference is left of the path), its own slack only
+    assert np.allclose(rows.a[:, 1], 1.0) and np.allclose(rows.a[:, 0], 0.0)
+    assert np.allclose(rows.a[:, 4], 1.0) and np.allclose(rows.a[:, 3], 0.0)
+    lateral = np.sort(pts[inside, 1] - 0.25)  # d = y - R, nearest first after sorting
+    assert np.allclose(np.sort(-rows.lo), np.sort(0.5 * (lateral - 0.02) / 0.05))
+    w.user.position = np.array([0.1, 0.0])  # points behind the user get no rows
+    assert len(block.rows(ctx).lo) == (pts[:, 0] >= 0.1).sum() > 0
+    w.user.velocity = np.zeros(2)  # a standing user has no lane
+    assert len(block.rows(ctx).lo) == 0
+
+
+def test_vpfm_qp_with_the_user_lane_leaves_the_users_way_sideways_not_ahead_of_it():
+    moves = {}
+    for lane in (False, True):
+        w = _lane_world()
+        w.user.velocity = np.zeros(2)
+        w.processes = [DynamicAttractors(w, AttractorConfig(), dynamic=False),
+                       UserWalk(w, w.user_goal, 0.5)]
+        cons = ["robots", "walls", "user", *(["user_lane"] if lane else []), "omega", "speed"]
+        ctrl = make_controller("vpfm_qp", {"constraints": cons})
+        ctrl.reset(w, np.random.default_rng(0))
+        ep = simulate(w, ctrl, 0.05, 160, keep_trajectory=True)
+        assert ep.record["collided_with"] is None
+        moves[lane] = ep.trajectory[10, 0, :2] - ep.trajectory[0, 0, :2]
+    assert moves[False][0] > 2 * abs(moves[False][1])  # herded: ahead of the user
+    assert moves[True][1] > 0.2 and moves[True][1] > 2 * abs(moves[True][0])  # sideways

@@ -115,3 +115,56 @@ def test_user_walks_at_its_speed_and_stops_at_its_goal():
     walk.after_step(w, 2.1)
     assert np.allclose(w.user.position, [1.0, 0.0]) and walk.done(w)
     assert np.allclose(w.user.velocity, 0.0)
+
+
+ROOM = (-2.0, 2.0, -1.5, 1.5)
+
+
+def test_room_rule_sends_a_goal_without_room_on_its_side_to_the_other_side():
+    # the goal 0.05 m below the user's path and 0.55 m above the inset bottom wall: below it
+    # the gap can reach 0.05 + 0.05 < 0.25 + 0.25 + 0.15; above there is room
+    inset = rectangle(0.5, 0.4).circumradius + 0.15
+    y = -1.5 + inset + 0.05
+    for rule, down in (("offset", True), ("room", False)):
+        att = DynamicAttractors(_world(((0.0, y, 0.0),)), AttractorConfig(side_rule=rule))
+        goals = _step(att, att.parking[:, :2], -1.0, y + 0.05, workspace=ROOM)
+        assert att.state[0] == State.AVOIDING
+        assert (goals[0, 1] < y) == down and (goals[0, 1] > y) == (not down)
+
+
+def test_room_rule_keeps_the_side_the_goal_is_on_when_both_or_neither_have_room():
+    att = DynamicAttractors(_world(((0.0, -0.1, 0.0),)), AttractorConfig(side_rule="room"))
+    goals = _step(att, att.parking[:, :2], -1.0, 0.0, workspace=ROOM)
+    assert att.state[0] == State.AVOIDING and goals[0, 1] < -0.1  # room on both sides: down
+    narrow = (-2.0, 2.0, -0.9, 0.9)  # neither side has room for the gap
+    att = DynamicAttractors(_world(((0.0, -0.1, 0.0),)), AttractorConfig(side_rule="room"))
+    goals = _step(att, att.parking[:, :2], -1.0, 0.0, workspace=narrow)
+    assert goals[0, 1] < -0.1
+
+
+def test_room_rule_stops_the_goal_at_the_inset_wall_instead_of_sliding_along_it():
+    inset = rectangle(0.5, 0.4).circumradius + 0.15
+    narrow = (-3.0, 3.0, -1.0, 0.8)  # neither side has room for the gap: the goal goes down
+    xs, ys, states = {}, {}, {}
+    for rule in ("offset", "room"):
+        att = DynamicAttractors(_world(((0.0, -0.3, 0.0),)),
+                                AttractorConfig(side_rule=rule, gain=100.0))
+        goals = att.parking[:, :2].copy()
+        xs[rule], ys[rule], states[rule] = [], [], []
+        for k in range(40):  # a slanted path just above the goal, heading +x and a bit up
+            goals = _step(att, goals, -1.0 + 0.025 * k, -0.25 + 0.0025 * k, vx=0.5, vy=0.05,
+                          workspace=narrow)
+            xs[rule].append(goals[0, 0])
+            ys[rule].append(goals[0, 1])
+            states[rule].append(int(att.state[0]))
+    assert ys["offset"][0] == pytest.approx(-1.0 + inset)  # clamped at the inset wall
+    assert max(xs["offset"]) > 0.5  # ... and sliding ahead with the user
+    assert all(s == State.AVOIDING for s in states["room"])
+    assert np.allclose(ys["room"], -1.0 + inset)  # stopped where its ray meets the wall
+    assert np.ptp(xs["room"]) < 1e-12  # and stays put there
+    assert abs(xs["room"][0]) < 0.05  # its ray is perpendicular to the path
+
+
+def test_unknown_side_rule_is_refused():
+    with pytest.raises(ValueError, match="side_rule"):
+        AttractorConfig(side_rule="nearest")

@@ -16,6 +16,13 @@ gap = |v x d| / |v| - (half the piece's largest side + user radius + `margin`):
   approach; the goal is kept inside the workspace (inset by the piece's circumradius and
   `wall_clearance`).
 
+Which side, and how the workspace bounds the goal (`side_rule`, our choice where the paper is
+silent): "offset" takes the side the goal is on and clamps the goal to the inset workspace
+per coordinate (a path not parallel to a wall then lets the clamped goal slide along that
+wall ahead of the user); "room" takes that side unless the inset workspace leaves it too
+little room for gap >= 0 there while the other side has enough, and stops the goal where its
+ray leaves the inset workspace (no sliding).
+
 The paper names the behaviour, not the thresholds; the defaults follow the paper's public code
 (GitHub Mikasatlx/VPFM-BioRob-EPFL): regroup beyond Gamma_u = 2, below 0.2 m/s, or behind at
 cos < -0.15; gain 10. The public code also adds a side push averaged from nearby obstacles'
@@ -26,7 +33,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -52,6 +59,15 @@ class AttractorConfig:
     user_buffer: float = 0.25   # buffer b of the user's Gamma_u [m]
     wall_clearance: float = 0.15  # goals stay this far (plus circumradius) inside the room [m]
     beta: float = 0.01          # eq. (9)
+    # "offset": the side the goal is on; the goal clamped to the room per coordinate (with a
+    # slanted path the clamped goal then slides along the wall with the user). "room": that
+    # side unless its room (to the inset walls) cannot give gap >= 0 while the other side's
+    # can, then the other; the goal stops where its ray leaves the inset room.
+    side_rule: Literal["offset", "room"] = "offset"
+
+    def __post_init__(self) -> None:
+        if self.side_rule not in ("offset", "room"):
+            raise ValueError(f"side_rule must be 'offset' or 'room', got {self.side_rule!r}")
 
 
 def gamma_buffer(d: np.ndarray, b: float, beta: float) -> np.ndarray:
@@ -98,17 +114,38 @@ class DynamicAttractors(Process):
         new = avoid & (self.state != State.AVOIDING)
         perp = np.array([-vhat[1], vhat[0]])  # left of the user's heading
         sign = np.where(cross >= 0, 1.0, -1.0)
+        room = cfg.side_rule == "room" and workspace is not None
+        if room and new.any():
+            need = self.half_side + radius + cfg.margin
+            own = np.abs(cross) + self._reach(goals, sign[:, None] * perp, workspace)
+            other = -np.abs(cross) + self._reach(goals, -sign[:, None] * perp, workspace)
+            sign = np.where((own < need) & (other >= need), -sign, sign)
         self.side[new] = sign[new, None] * perp
         rate = cfg.gain * speed * np.maximum(cos, 0.0) / gam
-        goals[avoid] += (rate[avoid] * dt)[:, None] * self.side[avoid]
+        step = rate * dt
+        if room:
+            step = np.minimum(step, self._reach(goals, self.side, workspace))
+        goals[avoid] += step[avoid, None] * self.side[avoid]
         goals[park] = self.parking[park, :2]
-        if workspace is not None:
+        if workspace is not None and not room:
             x0, x1, y0, y1 = workspace
             goals[:, 0] = np.clip(goals[:, 0], x0 + self.inset, x1 - self.inset)
             goals[:, 1] = np.clip(goals[:, 1], y0 + self.inset, y1 - self.inset)
             goals[park] = self.parking[park, :2]
         self.state = np.where(park, State.PARKED, np.where(avoid, State.AVOIDING, State.HOLDING))
         return goals
+
+    def _reach(self, goals: np.ndarray, direction: np.ndarray,
+               workspace: tuple[float, float, float, float]) -> np.ndarray:
+        """(N,) how far each goal can move along its unit `direction` (N, 2) and stay in the
+        workspace inset by `inset` (0 when already outside)."""
+        x0, x1, y0, y1 = workspace
+        lo = np.stack([x0 + self.inset, y0 + self.inset], axis=1)
+        hi = np.stack([x1 - self.inset, y1 - self.inset], axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(direction > 1e-12, (hi - goals) / direction,
+                         np.where(direction < -1e-12, (lo - goals) / direction, np.inf))
+        return np.maximum(t.min(axis=1), 0.0)
 
     def before_command(self, world: World, t: float) -> None:
         dt = world.dt or 0.0

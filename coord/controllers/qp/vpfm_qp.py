@@ -13,7 +13,7 @@ Attraction, modulation and repulsion are VPFM's (eqs. 1-14). Each robot then sol
 `robots` being a discrete-time control barrier condition on h = d - d_safe per nearest point
 pair (h_{t+1} >= (1 - alpha) h_t to first order); other blocks: `accel` (the world's
 acceleration limits), `wheels` (an omni-wheel base's wheel speeds), `walls`, `user`,
-`workspace`. The slack keeps every problem feasible; a robot whose solver fails stops.
+`user_lane` (leave the user's lane ahead sideways), `workspace`. The slack keeps every problem feasible; a robot whose solver fails stops.
 With no blocks the QP is the paper's least squares and reproduces `vpfm`.
 
 Back-ends get the same QP in better-scaled variables x = T x' (`solvers.transform`; rows,

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+import shapely
 
 from coord.sim.attractors import AttractorConfig, DynamicAttractors, UserWalk
 from coord.sim.scenarios.common import Common, family, make_world, positive
@@ -46,6 +47,7 @@ class ClearWay(Common):
     avoid_gain: float
     avoid_margin: float
     wall_clearance: float
+    avoid_side: Literal["offset", "room"]    # `AttractorConfig.side_rule`
 
     def check(self) -> Iterator[tuple[str, str]]:
         yield from super().check()
@@ -73,6 +75,22 @@ class ClearWay(Common):
             yield "min_user_speed", "min_user_speed, avoid_margin, wall_clearance must be >= 0"
         polygons, parking = self.layout()
         yield from pose_problems("pieces", polygons, parking, self.room)
+        yield from self.end_problems(polygons, parking)
+
+    def end_problems(self, polygons, parking) -> Iterator[tuple[str, str]]:
+        """The user's start and goal discs (x in `user_x`, any y in `user_y`) must keep
+        `user_buffer` from every parking pose: a piece whose parking pose lies in the buffer
+        of the standing user is repelled from it for ever (the DS methods' (11)(12))."""
+        for x in self.user_x:
+            ends = shapely.LineString([(x, self.user_y[0]), (x, self.user_y[1] + 1e-9)])
+            for k, (poly, pose) in enumerate(zip(polygons, parking)):
+                gap = ends.distance(poly.to_shapely(pose)) - self.user_radius
+                if gap < self.user_buffer:
+                    yield "user_x", (f"the user's disc at x = {x:g}, y in {list(self.user_y)} "
+                                     f"comes within {max(gap, 0.0):.3f} m of piece {k}'s "
+                                     f"parking pose; it must keep user_buffer = "
+                                     f"{self.user_buffer:g} m")
+                    return
 
     def layout(self):
         polygons = furniture([(w, h) for w, h, *_ in self.pieces])
@@ -82,7 +100,7 @@ class ClearWay(Common):
         return AttractorConfig(regroup_gamma=self.regroup_gamma, min_speed=self.min_user_speed,
                                behind_cos=self.behind_cos, gain=self.avoid_gain,
                                margin=self.avoid_margin, user_buffer=self.user_buffer,
-                               wall_clearance=self.wall_clearance)
+                               wall_clearance=self.wall_clearance, side_rule=self.avoid_side)
 
     def build(self, rng: np.random.Generator) -> World:
         """The initial world; draws: the side, then the start y, then the goal y."""
