@@ -164,3 +164,24 @@ def test_legacy_params_still_identify_rows() -> None:
     j = job(method_params={"c_n": 1.0})
     assert canonical_params(j.params) == '{"t_max":2.0,"vpfm.c_n":1.0}'
     assert run_seed(7, 0) != run_seed(7, 1)
+
+
+def test_a_file_naming_a_preset_claims_the_rows_stored_from_its_keys(tmp_path: Path,
+                                                                     capsys) -> None:
+    from coord import presets
+
+    keys = presets.expand("vpfm", {"preset": "public_code"})[0]
+    explicit = "\n".join(f"{k} = {json.dumps(v)}" for k, v in keys.items() if k != "preset")
+    exp = write_experiment(tmp_path, runs=2)
+    text = Path(exp).read_text().replace("t_max = [3.0]", "t_max = [3.0]\naccel_max = [10.0]\n"
+                                         "alpha_max = [10.0]")
+    Path(exp).write_text(text + "\n[method_params.vpfm]\n" + explicit + "\n")
+    db = tmp_path / "old.db"
+    assert cli.main(["sweep", exp, "--db", str(db), "--no-table"]) == 0
+    stored = rows(db)
+    Path(exp).write_text(text + '\n[method_params.vpfm]\npreset = "public_code"\n')
+    assert "0 episodes run, 2 already stored" in _sweep_err(capsys, exp, db)  # same keys
+    assert cli.main(["migrate", str(db), exp]) == 0  # in place: the preset file claims them
+    assert "2 rows migrated" in capsys.readouterr().err
+    assert sorted((r["key"], r["record"]) for r in rows(db)) == \
+        sorted((r["key"], r["record"]) for r in stored)

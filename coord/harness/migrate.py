@@ -4,9 +4,10 @@ A source row is identified as the legacy store identified it: (experiment name, 
 canonical params, run, seed). The experiment files given claim the rows: an experiment claims
 a row when the row's experiment is its `name` or its `table` (legacy files had one name, the
 table), the method and params are those of one of its jobs, and the seed is its seed of that
-run. The row then gets the key, settings and table of the current code's resolution of that
-job (so migrating asserts that the stored record is what that resolution runs; new settings
-with their defaults are taken to reproduce the old behaviour). Refused, with nothing written:
+run (a job naming a preset also claims the row stored with the preset's keys written out,
+the same settings). The row then gets the key, settings and table of the current code's
+resolution of that job (so migrating asserts that the stored record is what that resolution
+runs; new settings with their defaults are taken to reproduce the old behaviour). Refused, with nothing written:
 rows no experiment claims (unless `skip_unclaimed`), rows claimed with different keys, and
 rows whose key is already in the target with a different record (timings aside). The source
 may be legacy or current (re-keying after the code gained settings). Without a target the
@@ -23,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from coord.errors import CoordError
+from coord.presets import PRESET_KEY
 from coord.harness.episodes import Job, Resolver, Task
 from coord.harness.store import TABLE, ResultStore, canonical_params, is_legacy, table_info
 from coord.harness.sweep import Experiment, jobs, load_experiment, run_seed
@@ -82,9 +84,16 @@ def _claims(experiments: list[tuple[Experiment, Path]]
     for exp, scenario_path in experiments:
         for job in jobs(exp, scenario_path, runs=1):  # presets expanded, as a sweep stores them
             for name in {exp.name, exp.table_id}:
-                out.setdefault((name, job.method,
-                                canonical_params(job.params)), []).append((exp, job))
+                for params in _identities(job.params):
+                    out.setdefault((name, job.method, params), []).append((exp, job))
     return out
+
+
+def _identities(params: dict[str, Any]) -> set[str]:
+    """The stored params a job answers to: its own, and the same without the preset's name
+    (a row stored from the preset's keys written out; the expansion is the same settings)."""
+    bare = {k: v for k, v in params.items() if k.rpartition(".")[2] != PRESET_KEY}
+    return {canonical_params(params), canonical_params(bare)}
 
 
 def _runs(experiments: list[tuple[Experiment, Path]], name: str) -> int:
