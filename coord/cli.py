@@ -66,6 +66,8 @@ def _parser() -> argparse.ArgumentParser:
     m.add_argument("--into", metavar="DB", help="insert into this database (default: in place)")
     m.add_argument("--skip-unclaimed", action="store_true",
                    help="leave out rows no experiment claims (default: refuse)")
+    m.add_argument("--keep-unclaimed", action="store_true",
+                   help="copy rows no experiment claims as they are (a current database)")
 
     t = sub.add_parser("table", help="tables in the paper's layout from the results store")
     t.add_argument("--db", default=DEFAULT_DB, help=f"results database (default {DEFAULT_DB})")
@@ -234,7 +236,8 @@ def _cmd_sweep(a: argparse.Namespace) -> int:
 def _cmd_migrate(a: argparse.Namespace) -> int:
     from coord.harness.migrate import migrate
 
-    rep = migrate(a.source, a.experiments, a.into, skip_unclaimed=a.skip_unclaimed)
+    rep = migrate(a.source, a.experiments, a.into, skip_unclaimed=a.skip_unclaimed,
+                  keep_unclaimed=a.keep_unclaimed)
     if rep.problems:
         shown = rep.problems[:5]
         more = f" (and {len(rep.problems) - 5} more)" if len(rep.problems) > 5 else ""

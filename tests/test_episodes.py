@@ -185,3 +185,23 @@ def test_a_file_naming_a_preset_claims_the_rows_stored_from_its_keys(tmp_path: P
     assert "2 rows migrated" in capsys.readouterr().err
     assert sorted((r["key"], r["record"]) for r in rows(db)) == \
         sorted((r["key"], r["record"]) for r in stored)
+
+
+def test_migrate_keeps_unclaimed_rows_as_they_are_when_asked(tmp_path: Path, capsys) -> None:
+    one = write_experiment(tmp_path, name="one", runs=2)
+    two = write_experiment(tmp_path, name="two", runs=2, radius="[0.2]")
+    db = tmp_path / "r.db"
+    for exp in (one, two):
+        assert cli.main(["sweep", exp, "--db", str(db), "--no-table"]) == 0
+    before = sorted((r["experiment"], r["key"], r["record"] == r["record"]) for r in rows(db))
+    capsys.readouterr()
+    assert cli.main(["migrate", str(db), one]) == 2  # "two" is claimed by no file given
+    assert "no given experiment file claims it" in capsys.readouterr().err
+    assert cli.main(["migrate", str(db), one, "--keep-unclaimed"]) == 0
+    assert "2 rows migrated" in (err := capsys.readouterr().err)
+    assert "2 unclaimed rows kept as they are" in err
+    got = rows(db)
+    assert sorted((r["experiment"], r["key"], True) for r in got) == before
+    assert {r["settings"]["scenario"]["radius"] for r in got if r["experiment"] == "two"} \
+        == {0.2}
+    assert cli.main(["migrate", str(db), one, "--keep-unclaimed", "--skip-unclaimed"]) == 2

@@ -8,7 +8,9 @@ run (a job naming a preset also claims the row stored with the preset's keys wri
 the same settings). The row then gets the key, settings and table of the current code's
 resolution of that job (so migrating asserts that the stored record is what that resolution
 runs; new settings with their defaults are taken to reproduce the old behaviour). Refused, with nothing written:
-rows no experiment claims (unless `skip_unclaimed`), rows claimed with different keys, and
+rows no experiment claims (unless `skip_unclaimed` leaves them out or `keep_unclaimed` copies
+them as they are, keys and settings included: a current source only), rows claimed with
+different keys, and
 rows whose key is already in the target with a different record (timings aside). The source
 may be legacy or current (re-keying after the code gained settings). Without a target the
 source is replaced by its converted copy (written aside, then renamed over it).
@@ -52,10 +54,12 @@ class Report:
     inserted: int = 0
     present: int = 0                     # already in the target with the same record
     skipped: int = 0                     # unclaimed rows left out (skip_unclaimed)
+    kept: int = 0                        # unclaimed rows copied as they are (keep_unclaimed)
     problems: list[str] = field(default_factory=list)
 
     def summary(self) -> str:
         text = f"{self.inserted} rows migrated, {self.present} already there"
+        text += f", {self.kept} unclaimed rows kept as they are" if self.kept else ""
         return text + (f", {self.skipped} unclaimed rows left out" if self.skipped else "")
 
 
@@ -75,6 +79,15 @@ def _source_rows(path: Path) -> tuple[list[dict[str, Any]], bool]:
     finally:
         conn.close()
     return rows, legacy
+
+
+def _source_settings(path: Path) -> dict[str, dict[str, Any]]:
+    """A current database's settings by id."""
+    conn = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+    try:
+        return {i: json.loads(j) for i, j in conn.execute("SELECT id, json FROM settings")}
+    finally:
+        conn.close()
 
 
 def _claims(experiments: list[tuple[Experiment, Path]]
@@ -101,11 +114,15 @@ def _runs(experiments: list[tuple[Experiment, Path]], name: str) -> int:
 
 
 def migrate(source: str | Path, experiment_files: list[str], into: str | Path | None = None,
-            *, skip_unclaimed: bool = False) -> Report:
+            *, skip_unclaimed: bool = False, keep_unclaimed: bool = False) -> Report:
     """Migrate `source` into `into` (None: in place); see the module docstring."""
     source = Path(source)
     experiments = [load_experiment(p) for p in experiment_files]
-    rows, _legacy = _source_rows(source)
+    rows, legacy = _source_rows(source)
+    if keep_unclaimed and (legacy or skip_unclaimed):
+        raise CoordError("keep_unclaimed needs a current (not legacy) source and no "
+                         "skip_unclaimed", file=str(source))
+    kept: list[dict[str, Any]] = []
     claims = _claims(experiments)
     resolver = Resolver()
     report = Report()
@@ -123,6 +140,8 @@ def migrate(source: str | Path, experiment_files: list[str], into: str | Path | 
         if not found:
             if skip_unclaimed:
                 report.skipped += 1
+            elif keep_unclaimed:
+                kept.append(row)
             else:
                 report.problems.append(f"{what}: no given experiment file claims it")
             continue
@@ -157,6 +176,16 @@ def migrate(source: str | Path, experiment_files: list[str], into: str | Path | 
                          created_at=row.get("created_at"), versions=versions,
                          git_rev=row.get("git_rev")):
                 report.inserted += 1
+            else:
+                report.present += 1
+        settings = _source_settings(source) if kept else {}
+        for row in kept:
+            versions = json.loads(row["versions"]) if row.get("versions") else None
+            if store.put(row["experiment"], row["table_id"], row["key"], row["method"],
+                         json.loads(row["params"]), settings[row["settings"]], row["run"],
+                         row["seed"], json.loads(row["record"]), created_at=row.get("created_at"),
+                         versions=versions, git_rev=row.get("git_rev")):
+                report.kept += 1
             else:
                 report.present += 1
         store.checkpoint()
