@@ -199,8 +199,6 @@ def _cmd_sweep(a: argparse.Namespace) -> int:
     import math
 
     from coord.harness import executors
-    from coord.harness.store import ResultStore
-    from coord.harness.sweep import load_experiment, sweep
 
     if a.runs is not None and a.runs < 1:
         raise CoordError(f"--runs must be at least 1, got {a.runs}")
@@ -212,18 +210,22 @@ def _cmd_sweep(a: argparse.Namespace) -> int:
     name = a.executor or ("process" if a.jobs > 1 else "serial")
     if a.address and name != "ray":
         raise CoordError("only the ray executor takes an address", field="--address")
-    tables, failed = [], []
-    for path in a.experiments:
-        exp, _ = load_experiment(path)  # validate every file before running any
-        tables.append(exp.table_id)
     executor = executors.make_executor(name, jobs=a.jobs, timeout=a.episode_timeout,
                                        address=a.address)
-    with ResultStore(a.db, writable=True) as store:
+    with executors.session(executor):  # Ray starts while the rest is imported and resolved
+        from coord.harness.store import ResultStore
+        from coord.harness.sweep import load_experiment, sweep
+
+        tables, failed = [], []
         for path in a.experiments:
-            res = sweep(path, store, runs=a.runs, executor=executor, timeout=a.episode_timeout,
-                        retry_failed=a.retry_failed)
-            print(f"{path}: {res.summary()}", file=sys.stderr)
-            failed += res.failures
+            exp, _ = load_experiment(path)  # validate every file before running any
+            tables.append(exp.table_id)
+        with ResultStore(a.db, writable=True) as store:
+            for path in a.experiments:
+                res = sweep(path, store, runs=a.runs, executor=executor,
+                            timeout=a.episode_timeout, retry_failed=a.retry_failed)
+                print(f"{path}: {res.summary()}", file=sys.stderr)
+                failed += res.failures
     for line in failed:
         print(f"coord: episode failed: {line}", file=sys.stderr)
     if not a.no_table:

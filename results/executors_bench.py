@@ -1,12 +1,16 @@
 """Throughput of the sweep executors: writes results/executors.txt.
 
-    OPENBLAS_NUM_THREADS=1 python results/executors_bench.py [--repeat 2]
+    OPENBLAS_NUM_THREADS=1 python results/executors_bench.py [--repeat 2] [--no-cluster]
 
 Each measurement is one `coord sweep` process into a fresh database (wall clock, start-up
 included): the quick start's Table II experiment with --runs 20 (40 VPFM episodes), and the
 same grid with t_max = dt (40 one-step episodes, nearly no work: what an executor costs per
 episode). Per-episode overhead = (T(40 one-step) - T(4 one-step)) / 36; start-up =
-T(4 one-step) - 4 x that.
+T(4 one-step) - 4 x that. Executors: serial, process (2 workers), ray (a local Ray started and
+stopped by each sweep, 2 CPUs) and ray-cluster (`--address` of a Ray head with 2 CPUs that
+this script starts once, outside the timings, without BLAS thread variables in its
+environment, and stops at the end; one untimed sweep first, as Ray prestarts workers for the
+first driver only). Repeats alternate the executors.
 """
 
 from __future__ import annotations
@@ -14,9 +18,13 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import signal
+import socket
+import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -24,6 +32,20 @@ ROOT = Path(__file__).resolve().parents[1]
 QUICK = ROOT / "scenarios" / "quickstart" / "table2.toml"
 EXECUTORS = {"serial": [], "process": ["--executor", "process", "--jobs", "2"],
              "ray": ["--executor", "ray", "--jobs", "2"]}
+TARGET = 0.20  # Ray's throughput may fall short of the process pool's by at most this
+NOTE = [
+    "# Why: the process pool forks workers that already hold coord and numba's loaded kernels."
+    " A Ray",
+    "# worker is a new process of a new Ray job in every sweep: it starts, imports Ray and coord"
+    " and",
+    "# loads numba's caches before its first episode (overlapped with the driver's own imports,"
+    " resolution",
+    "# and warm-up). A local Ray also starts and stops its own GCS, raylet, dashboard and agent"
+    " processes",
+    "# in every sweep. Both are fixed costs per sweep, not per episode: they weigh on this"
+    " 40-episode",
+    "# (~5 s) sweep and vanish on long ones.",
+]
 
 
 def one_step_experiment(tmp: Path) -> Path:
@@ -44,31 +66,105 @@ def timed(exp: Path, runs: int, extra: list[str], tmp: Path) -> float:
     return time.perf_counter() - t0
 
 
+def start_head(tmp: Path) -> tuple[subprocess.Popen, str]:
+    """A Ray head (2 CPUs) of its own: `ray start --head --block`, its address."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+    temp = tempfile.mkdtemp(prefix="rayb", dir="/tmp")  # Ray's socket paths must be short
+    ray_cli = Path(sys.executable).with_name("ray")
+    head = subprocess.Popen([str(ray_cli), "start", "--head", "--block", "--num-cpus", "2",
+                             "--port", str(port), "--include-dashboard=false",
+                             "--disable-usage-stats", "--temp-dir", temp],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    assert head.stdout is not None
+    for line in head.stdout:  # the head is up once it says it blocks
+        if "--block" in line or head.poll() is not None:
+            break
+    if head.poll() is not None:
+        raise SystemExit(f"ray start failed (exit {head.returncode})")
+    threading.Thread(target=head.stdout.read, daemon=True).start()  # keep the pipe drained
+    address = f"127.0.0.1:{port}"
+    timed(one_step_experiment(tmp), 2, ["--executor", "ray", "--address", address], tmp)
+    return head, address
+
+
+def stop_head(head: subprocess.Popen) -> None:
+    head.send_signal(signal.SIGINT)  # `ray start --block` stops its processes on SIGINT
+    try:
+        head.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        pass
+    try:
+        os.killpg(head.pid, signal.SIGKILL)  # anything of its session left
+    except ProcessLookupError:
+        pass
+
+
+def summary(rows: dict[str, list[tuple[float, float, float]]]) -> list[str]:
+    def med(name: str, i: int) -> float:
+        return statistics.median(r[i] for r in rows[name])
+
+    pool = 40 / med("process", 0)
+    out = []
+    for name in [n for n in rows if n.startswith("ray")]:
+        eps = 40 / med(name, 0)
+        short = 1 - eps / pool
+        verdict = "meets" if short <= TARGET else "does not meet"
+        out.append(f"# {name}: {eps:.2f} episodes/s against the process pool's {pool:.2f}: "
+                   f"{100 * short:.0f} % less ({verdict} the <= {100 * TARGET:.0f} % target); "
+                   f"start-up {med(name, 2):.2f} s against {med('process', 2):.2f} s, "
+                   f"{1e3 * med(name, 1):.1f} ms per episode against "
+                   f"{1e3 * med('process', 1):.1f} ms (medians)")
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--no-cluster", action="store_true",
+                    help="leave out Ray against a running head")
     a = ap.parse_args()
-    command = f"OPENBLAS_NUM_THREADS=1 python results/executors_bench.py --repeat {a.repeat}"
+    command = ("OPENBLAS_NUM_THREADS=1 python results/executors_bench.py --repeat "
+               f"{a.repeat}{' --no-cluster' if a.no_cluster else ''}")
     machine = (f"{platform.node()} {os.cpu_count()} CPUs, Python {platform.python_version()},"
                f" load average at start {os.getloadavg()[0]:.1f} (the machine is shared)")
-    header = ("executor  run  T(40 VPFM) [s]  episodes/s  T(4 one-step) [s]  T(40 one-step) [s]"
-              "  overhead/episode [ms]  start-up [s]")
+    header = ("executor     run  T(40 VPFM) [s]  episodes/s  T(4 one-step) [s]  "
+              "T(40 one-step) [s]  overhead/episode [ms]  start-up [s]")
     lines = ["# coord sweep executors on this machine: wall clock of one `coord sweep` process",
              f"# command: {command}", f"# {machine}", f"# {header}"]
+    rows: dict[str, list[tuple[float, float, float]]] = {}
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         one = one_step_experiment(tmp)
-        for name, extra in EXECUTORS.items():
+        cases = dict(EXECUTORS)
+        head = None
+        try:
+            if not a.no_cluster:
+                head, address = start_head(tmp)
+                cases["ray-cluster"] = ["--executor", "ray", "--address", address]
             for rep in range(a.repeat):
-                t_real = timed(QUICK, 20, extra, tmp)
-                t4 = timed(one, 2, extra, tmp)
-                t40 = timed(one, 20, extra, tmp)
-                per = (t40 - t4) / 36
-                lines.append(f"{name:9s}  {rep + 1:3d}  {t_real:14.1f}  {40 / t_real:10.2f}  "
-                             f"{t4:17.2f}  {t40:18.2f}  {1e3 * per:21.1f}  {t4 - 4 * per:12.2f}")
-                print(lines[-1], flush=True)
+                for name, extra in cases.items():
+                    t_real = timed(QUICK, 20, extra, tmp)
+                    t4 = timed(one, 2, extra, tmp)
+                    t40 = timed(one, 20, extra, tmp)
+                    per = (t40 - t4) / 36
+                    rows.setdefault(name, []).append((t_real, per, t4 - 4 * per))
+                    lines.append(f"{name:11s}  {rep + 1:3d}  {t_real:14.1f}  {40 / t_real:10.2f}"
+                                 f"  {t4:17.2f}  {t40:18.2f}  {1e3 * per:21.1f}  "
+                                 f"{t4 - 4 * per:12.2f}")
+                    print(lines[-1], flush=True)
+        finally:
+            if head is not None:
+                stop_head(head)
     lines.append(f"# load average at the end {os.getloadavg()[0]:.1f}")
+    verdicts = summary(rows)
+    lines += verdicts + NOTE
     (ROOT / "results" / "executors.txt").write_text("\n".join(lines) + "\n")
+    print("\n".join(verdicts))
 
 
 if __name__ == "__main__":

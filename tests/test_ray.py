@@ -142,3 +142,129 @@ def test_two_node_cluster_with_a_node_removed_mid_sweep(tmp_path: Path, capsys) 
         ray.shutdown()
         cluster.shutdown()
         shutil.rmtree(temp, ignore_errors=True)
+
+
+def session_members(sid: int) -> list[int]:
+    """Live processes of the session `sid` (Ray's workers have process groups of their own)."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[3]) == sid and fields[0] != "Z":  # session id; not a zombie
+            found.append(int(entry.name))
+    return found
+
+
+def wait_for_rows(db: Path, proc: subprocess.Popen, n: int, timeout: float = 120) -> None:
+    deadline = time.monotonic() + timeout
+    stored = 0
+    while time.monotonic() < deadline and proc.poll() is None and stored < n:
+        if db.exists():
+            try:
+                with sqlite3.connect(str(db), timeout=1.0) as conn:
+                    stored = conn.execute("SELECT COUNT(*) FROM episodes").fetchone()[0]
+            except sqlite3.OperationalError:
+                stored = 0
+        time.sleep(0.05)
+    assert proc.poll() is None, "the sweep ended before it could be stopped"
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_sigterm_ends_a_ray_sweep_like_ctrl_c_and_stops_its_local_ray(tmp_path: Path) -> None:
+    exp = write_experiment(tmp_path, name="term", runs=24, t_max="[6.0]")
+    db = tmp_path / "term.db"
+    proc = subprocess.Popen([sys.executable, "-m", "coord.cli", "sweep", exp, "--db", str(db),
+                             "--executor", "ray", "--jobs", "2", "--no-table"], env=ENV,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        wait_for_rows(db, proc, 2)
+        assert len(session_members(proc.pid)) > 3  # the driver, Ray's processes, its workers
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130 and "interrupted" in err, err
+    deadline = time.monotonic() + 20
+    while session_members(proc.pid) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    left = session_members(proc.pid)
+    if left:
+        os.killpg(proc.pid, signal.SIGKILL)
+    assert left == []
+    assert 2 <= raw_count(db)[0] < 24
+
+
+@pytest.fixture
+def ray_head(tmp_path: Path):
+    """A Ray head started apart (`ray start --head --block`) with 2 BLAS threads in its
+    environment, as a researcher's cluster might be; its address."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    temp = tempfile.mkdtemp(prefix="rayh", dir="/tmp")  # Ray's socket paths must be short
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "2", "OMP_NUM_THREADS": "2"}
+    head = subprocess.Popen([str(Path(sys.executable).with_name("ray")), "start", "--head",
+                             "--block", "--num-cpus", "2", "--port", str(port),
+                             "--include-dashboard=false", "--disable-usage-stats",
+                             "--temp-dir", temp], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    try:
+        assert head.stdout is not None
+        for line in head.stdout:
+            if "--block" in line:
+                break
+        assert head.poll() is None, "ray start failed"
+        threading.Thread(target=head.stdout.read, daemon=True).start()
+        yield f"127.0.0.1:{port}"
+    finally:
+        head.send_signal(signal.SIGINT)
+        try:
+            head.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            head.kill()
+        deadline = time.monotonic() + 20
+        while session_members(head.pid) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        if session_members(head.pid):
+            os.killpg(head.pid, signal.SIGKILL)
+        shutil.rmtree(temp, ignore_errors=True)
+
+
+PROBE = """
+import ctypes, sys, ray
+ray.init(address=sys.argv[1], log_to_driver=False)
+from coord.harness.ray_worker import prime
+
+@ray.remote(num_cpus=1)
+def threads():
+    prime()
+    assert "numpy" in sys.modules and "coord.sim.loop" in sys.modules
+    libs = sorted({l.split()[-1] for l in open("/proc/self/maps") if "openblas" in l.lower()})
+    return ctypes.CDLL(libs[0]).scipy_openblas_get_num_threads64_()
+
+print(ray.get(threads.remote()))
+"""
+
+
+@pytest.mark.slow
+def test_a_sweep_against_a_running_cluster_gives_the_serial_records(tmp_path: Path, capsys,
+                                                                    ray_head: str) -> None:
+    exp = write_experiment(tmp_path, runs=3, radius="[0.1, 0.2]")
+    db, serial = tmp_path / "cluster.db", tmp_path / "serial.db"
+    run = subprocess.run([sys.executable, "-m", "coord.cli", "sweep", exp, "--db", str(db),
+                          "--no-table", "--executor", "ray", "--address", ray_head], env=ENV,
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0 and "6 episodes run" in run.stderr, run.stderr
+    sweep(capsys, exp, serial)
+    assert [untimed(r) for r in rows(db)] == [untimed(r) for r in rows(serial)]
+    probe = subprocess.run([sys.executable, "-c", PROBE, ray_head], env=ENV, text=True,
+                           capture_output=True, timeout=300)
+    assert probe.stdout.split()[-1] == "1", probe.stderr  # the cluster's own env says 2

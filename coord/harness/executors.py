@@ -9,11 +9,13 @@ returns a record with outcome "failed" (and its error) or "timeout". Executors, 
 * ``process``: a pool of forked worker processes that the driver owns. Each worker has the same
   watchdog; a worker still busy `GRACE_S` after its episode's timeout is killed and replaced
   (hard timeout). Workers die with the driver (PR_SET_PDEATHSIG on Linux, and a parent watch).
-* ``ray``: one Ray task per episode (`executors_ray`).
+* ``ray``: one Ray task per episode (`executors_ray`), its start-up overlapped with the
+  driver's work when run in a `session`.
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import dataclasses
 import multiprocessing as mp
@@ -26,13 +28,14 @@ import traceback
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from multiprocessing.connection import wait as mp_wait
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
-from coord import config
-from coord.controllers import base as controllers
 from coord.errors import CoordError
-from coord.harness.episodes import Task
-from coord.sim.loop import run_episode
+
+if TYPE_CHECKING:
+    from coord.harness.episodes import Task
+# the simulator is imported where an episode runs: choosing an executor (and starting Ray
+# in the background) comes before the driver's heavy imports
 
 DEFAULT_TIMEOUT_S = 7200.0  # CBF-MPC on dense Table II runs ~20 min per episode on 2 cores
 GRACE_S = 5.0  # a worker this long past its episode's timeout is killed
@@ -75,6 +78,10 @@ def watchdog(seconds: float | None):
 
 def run_task(task: Task, timeout: float | None) -> dict[str, Any]:
     """Run one resolved episode; its errors and timeout become its record."""
+    from coord import config
+    from coord.controllers import base as controllers
+    from coord.sim.loop import run_episode
+
     state = {"fired": False}
     try:
         with watchdog(timeout) as state:
@@ -93,6 +100,8 @@ def run_task(task: Task, timeout: float | None) -> dict[str, Any]:
 
 
 def _warm_one(task: Task) -> None:
+    from coord.sim.loop import run_episode
+
     try:
         short = dataclasses.replace(task.scenario, t_max=task.scenario.dt)
         run_episode(short, task.method, task.seed, task.method_params)
@@ -100,9 +109,12 @@ def _warm_one(task: Task) -> None:
         pass
 
 
-def warm_up(tasks: list[Task], timeout: float | None = DEFAULT_TIMEOUT_S) -> None:
+def warm_up(tasks: list[Task], timeout: float | None = DEFAULT_TIMEOUT_S,
+            in_process: bool = False) -> None:
     """Run one step of each method's first episode in a child process (killed after
-    `timeout`), so numba's on-disk caches are written before workers compile at once."""
+    `timeout`), so numba's on-disk caches are written before workers compile at once.
+    `in_process`: in this process instead (the watchdog's timeout), for a driver whose other
+    threads make forking unsafe."""
     ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
     seen: set[tuple[str, str]] = set()
     for task in tasks:
@@ -110,6 +122,10 @@ def warm_up(tasks: list[Task], timeout: float | None = DEFAULT_TIMEOUT_S) -> Non
         if (task.method, family) in seen:
             continue
         seen.add((task.method, family))
+        if in_process:
+            with contextlib.suppress(EpisodeTimeout), watchdog(timeout):
+                _warm_one(task)
+            continue
         child = ctx.Process(target=_warm_one, args=(task,), daemon=True)
         child.start()
         child.join(timeout)
@@ -120,6 +136,20 @@ def warm_up(tasks: list[Task], timeout: float | None = DEFAULT_TIMEOUT_S) -> Non
 
 class Executor(Protocol):
     def run(self, tasks: Iterable[Task]) -> Iterator[tuple[Task, dict[str, Any]]]: ...
+
+
+@contextmanager
+def session(executor: Executor) -> Iterator[Executor]:
+    """One session of `executor` for several sweeps: its optional `start` is called first
+    (to overlap its start-up with the sweeps' own work) and `close` at the end."""
+    start, close = getattr(executor, "start", None), getattr(executor, "close", None)
+    if start is not None:
+        start()
+    try:
+        yield executor
+    finally:
+        if close is not None:
+            close()
 
 
 class SerialExecutor:

@@ -1,28 +1,43 @@
 """The Ray executor: one Ray task per episode, results handed to the driver as they arrive.
 
+Start-up is overlapped with the driver's own work: `start` (called by `coord sweep` before its
+heavy imports) imports Ray in a background thread and, given an address, joins the cluster
+and submits one priming task per cluster CPU, so Ray's workers start and import coord while
+the driver imports, resolves episodes, checks the store and warms numba's caches (in its own
+process: no fork beside Ray's threads). A local Ray is started only once a sweep has episodes
+to run (`prepare`): a rerun with everything stored does not start one. Episodes are submitted
+once the priming tasks are done. One Ray session serves every
+experiment of a `coord sweep`; `close` ends it (a local Ray: its processes are stopped; a
+cluster: the driver disconnects).
+
 At most one task per cluster CPU is in flight, so a task starts about when it is submitted and
 the driver's deadline (the episode timeout plus `GRACE_S`) measures its run; a task past it is
 cancelled (force) and recorded as a timeout. A task whose worker dies (a node lost) is retried
-by Ray (`MAX_RETRIES`); the driver stores a result only once, when it gets it. The workers get
-``OPENBLAS_NUM_THREADS=1`` (Ray sets only the OpenMP count; a local Ray inherits it from the
-driver's environment at start-up, a cluster gets it in the job's runtime_env) and run the watchdog of
-`run_task` as well. Every node needs the same coord installed (the task carries the resolved
-episode, not file paths; a worker whose config resolves differently records a failure).
+by Ray (`MAX_RETRIES`); the driver stores a result only once, when it gets it. Workers pin
+their BLAS threads themselves (`ray_worker`) and run the watchdog of `run_task` as well.
+Every node needs the same coord installed (the task carries the resolved episode, not file
+paths; a worker whose config resolves differently records a failure).
 """
 
 from __future__ import annotations
 
-import os
+import itertools
+import logging
+import threading
 import time
 from collections.abc import Iterable, Iterator
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from coord.errors import CoordError
-from coord.harness.episodes import Task
-from coord.harness.executors import FAILED, GRACE_S, TIMEOUT, failure, run_task
+from coord.harness.executors import FAILED, GRACE_S, TIMEOUT, failure
+from coord.harness.ray_worker import ENV, episode, prime
+
+if TYPE_CHECKING:
+    from coord.harness.episodes import Task
 
 MAX_RETRIES = 3
-ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+PRIME_WAIT_S = 120.0  # episodes are submitted after the priming tasks, or after this
+__all__ = ["ENV", "MAX_RETRIES", "RayExecutor"]
 
 
 def _import_ray() -> Any:
@@ -34,49 +49,132 @@ def _import_ray() -> Any:
     return ray
 
 
-def _episode(task: Task, timeout: float | None) -> dict[str, Any]:
-    return run_task(task, timeout)
+class _NotMainThread(logging.Filter):
+    """Drops Ray's note that ray.init in a thread leaves SIGTERM alone (coord handles it)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "SIGTERM handler is not set" not in record.getMessage()
 
 
 class RayExecutor:
     """Episodes as Ray tasks on the cluster at `address` (None: a local Ray started here)."""
 
     warm = True  # numba caches written by the driver before workers compile at once
+    warm_in_process = True  # the driver has Ray's threads: warm up without forking
 
     def __init__(self, address: str | None = None, timeout: float | None = None,
                  workers: int | None = None, **_: Any) -> None:
         self.address, self.timeout = address, timeout
         self.num_cpus = workers if address is None and workers and workers > 1 else None
+        self._thread: threading.Thread | None = None
+        self._go = threading.Event()      # start Ray (set by `prepare`, or at once)
+        self._cancel = False
+        self._ready = threading.Event()
+        self._stop = threading.Event()
+        self._error: BaseException | None = None
+        self._owned = False   # this executor called ray.init (and must call ray.shutdown)
+        self._primes: list[Any] = []
+        self.ray: Any = None
 
-    def _init(self, ray: Any) -> bool:
-        if ray.is_initialized():
-            return False
-        # a local Ray's workers inherit the environment its start-up sees (a runtime_env costs
-        # ~1 s more); a cluster's get it through the job's runtime_env
-        saved = {k: os.environ.get(k) for k in ENV}
+    # -- the session -------------------------------------------------------------------------
+    def start(self) -> None:
+        """Begin the session in the background (idempotent): import Ray and, with an address,
+        join the cluster and prime its workers; a local Ray waits for `prepare`."""
+        if self._thread is None:
+            self._cancel = False
+            if self.address is not None:
+                self._go.set()
+            # Ray's processes die with the thread that started them (PR_SET_PDEATHSIG), so
+            # it lives until `close`
+            self._thread = threading.Thread(target=self._session, name="coord-ray",
+                                            daemon=True)
+            self._thread.start()
+
+    def prepare(self) -> None:
+        """There are episodes to run: start (or join) Ray now, without waiting for it."""
+        self.start()
+        self._go.set()
+
+    def _session(self) -> None:
+        try:
+            ray = self.ray = _import_ray()
+            self._go.wait()
+            if self._cancel:
+                return
+            if not ray.is_initialized():
+                self._init(ray)
+                self._owned = True
+            cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
+            remote = ray.remote(num_cpus=1, max_retries=MAX_RETRIES)(prime)
+            self._primes = [remote.remote() for _ in range(cpus)]
+        except BaseException as exc:  # noqa: BLE001 - handed to the main thread in `_join`
+            self._error = exc
+        finally:
+            self._ready.set()
+        self._stop.wait()
+
+    def _init(self, ray: Any) -> None:
+        note = _NotMainThread()
+        logging.getLogger("ray").addFilter(note)
+        for handler in logging.getLogger("ray").handlers:
+            handler.addFilter(note)
         try:
             if self.address is None:
-                os.environ.update(ENV)
                 ray.init(address="local", num_cpus=self.num_cpus, log_to_driver=False,
                          include_dashboard=False)
             else:
-                ray.init(address=self.address, log_to_driver=False,
-                         runtime_env={"env_vars": ENV})
+                ray.init(address=self.address, log_to_driver=False)
         except (ConnectionError, ValueError, RuntimeError) as exc:
             raise CoordError(f"cannot start or reach Ray: {exc}".splitlines()[0],
                              field="--address" if self.address else "--executor") from None
-        finally:
-            for k, v in saved.items():
-                if v is None:
-                    os.environ.pop(k, None)
-                else:
-                    os.environ[k] = v
-        return True
 
+    def _join(self) -> Any:
+        self.prepare()
+        self._ready.wait()
+        if self._error is not None:
+            error, self._error = self._error, None
+            self.close()
+            raise error
+        if self._primes:  # workers started and coord imported: deadlines measure episodes
+            self.ray.wait(self._primes, num_returns=len(self._primes), timeout=PRIME_WAIT_S)
+            self._primes = []
+        return self.ray
+
+    def close(self) -> None:
+        """End the session: stop a local Ray started here, or disconnect from a cluster."""
+        if self._thread is None:
+            return
+        if not self._go.is_set():  # never needed: Ray is not started at all
+            self._cancel = True
+            self._go.set()
+        self._ready.wait()
+        ray, owned = self.ray, self._owned
+        if owned and ray is not None and ray.is_initialized():
+            if self.address is None:
+                _stop_monitor_first(ray)
+            ray.shutdown()
+        self._stop.set()
+        self._thread.join()
+        self._thread, self._owned, self._primes, self._error = None, False, [], None
+        for event in (self._go, self._ready, self._stop):
+            event.clear()
+
+    # -- the episodes ------------------------------------------------------------------------
     def run(self, tasks: Iterable[Task]) -> Iterator[tuple[Task, dict[str, Any]]]:
-        ray = _import_ray()
-        started = self._init(ray)
-        remote = ray.remote(num_cpus=1, max_retries=MAX_RETRIES)(_episode)
+        source = iter(tasks)
+        first = next(source, None)
+        if first is None:  # nothing to run: Ray is not needed
+            return
+        session = self._thread is None  # not started by `coord sweep`: one session per run
+        ray = self._join()
+        try:
+            yield from self._run(ray, itertools.chain([first], source))
+        finally:
+            if session:
+                self.close()
+
+    def _run(self, ray: Any, tasks: Iterable[Task]) -> Iterator[tuple[Task, dict[str, Any]]]:
+        remote = ray.remote(num_cpus=1, max_retries=MAX_RETRIES)(episode)
         hard = None if self.timeout is None else self.timeout + GRACE_S
         in_flight: dict[Any, tuple[Task, float]] = {}
         source = iter(tasks)
@@ -117,5 +215,17 @@ class RayExecutor:
         finally:
             for ref in in_flight:
                 ray.cancel(ref, force=True)
-            if started:
-                ray.shutdown()
+
+
+def _stop_monitor_first(ray: Any) -> None:
+    """Stop the local Ray's autoscaler monitor while the GCS it reports to still runs:
+    `ray.shutdown` stops the GCS first, and the monitor then takes its full 1 s grace
+    period to die. Nothing happens where this Ray has no such process."""
+    node = getattr(getattr(ray, "_private", None), "worker", None)
+    node = getattr(node, "_global_node", None)
+    kill = getattr(node, "kill_monitor", None)
+    if kill is not None:
+        try:
+            kill(check_alive=False)
+        except Exception:  # noqa: BLE001,S110 - ray.shutdown stops it anyway
+            pass

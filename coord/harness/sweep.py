@@ -174,8 +174,11 @@ def sweep(path: str | Path, store: ResultStore, *, runs: int | None = None,
             result.linked += store.link(exp.name, exp.table_id, task.key, job.params, job.run)
         else:
             todo.setdefault(task.key, (job, task))
+    if todo and hasattr(executor, "prepare"):
+        executor.prepare()  # e.g. start a local Ray now that there is work for it
     if todo and getattr(executor, "warm", False):
-        execs.warm_up([t for _, t in todo.values()], timeout)
+        execs.warm_up([t for _, t in todo.values()], timeout,
+                      in_process=getattr(executor, "warm_in_process", False))
     stale_after = 2 * (timeout or execs.DEFAULT_TIMEOUT_S) + 600.0
 
     def claimed() -> Iterator[Task]:
