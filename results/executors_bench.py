@@ -33,19 +33,13 @@ QUICK = ROOT / "scenarios" / "quickstart" / "table2.toml"
 EXECUTORS = {"serial": [], "process": ["--executor", "process", "--jobs", "2"],
              "ray": ["--executor", "ray", "--jobs", "2"]}
 TARGET = 0.20  # Ray's throughput may fall short of the process pool's by at most this
-NOTE = [
-    "# Why: the process pool forks workers that already hold coord and numba's loaded kernels."
-    " A Ray",
-    "# worker is a new process of a new Ray job in every sweep: it starts, imports Ray and coord"
-    " and",
-    "# loads numba's caches before its first episode (overlapped with the driver's own imports,"
-    " resolution",
-    "# and warm-up). A local Ray also starts and stops its own GCS, raylet, dashboard and agent"
-    " processes",
-    "# in every sweep. Both are fixed costs per sweep, not per episode: they weigh on this"
-    " 40-episode",
-    "# (~5 s) sweep and vanish on long ones.",
-]
+NOTE = """\
+# Why: the process pool forks workers that already hold coord and numba's loaded kernels. A Ray
+# worker is a new process of a new Ray job in every sweep: it starts, imports Ray and coord and
+# loads numba's caches before its first episode (overlapped with the driver's own imports,
+# resolution and warm-up). A local Ray also starts and stops its own GCS, raylet, dashboard and
+# agent processes in every sweep. Both are fixed costs per sweep, not per episode: they weigh on
+# this 40-episode (~5 s) sweep and vanish on long ones.""".splitlines()
 
 
 def one_step_experiment(tmp: Path) -> Path:

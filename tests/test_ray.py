@@ -261,10 +261,10 @@ def test_a_sweep_against_a_running_cluster_gives_the_serial_records(tmp_path: Pa
     db, serial = tmp_path / "cluster.db", tmp_path / "serial.db"
     run = subprocess.run([sys.executable, "-m", "coord.cli", "sweep", exp, "--db", str(db),
                           "--no-table", "--executor", "ray", "--address", ray_head], env=ENV,
-                         capture_output=True, text=True, timeout=300)
+                         capture_output=True, text=True, timeout=300, check=False)
     assert run.returncode == 0 and "6 episodes run" in run.stderr, run.stderr
     sweep(capsys, exp, serial)
     assert [untimed(r) for r in rows(db)] == [untimed(r) for r in rows(serial)]
     probe = subprocess.run([sys.executable, "-c", PROBE, ray_head], env=ENV, text=True,
-                           capture_output=True, timeout=300)
+                           capture_output=True, timeout=300, check=False)
     assert probe.stdout.split()[-1] == "1", probe.stderr  # the cluster's own env says 2

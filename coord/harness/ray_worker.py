@@ -30,8 +30,8 @@ os.environ.update(ENV)
 
 def prime() -> int:
     """Import what an episode needs (numba, numpy, the controllers); the worker's pid."""
-    import coord.controllers  # noqa: F401
-    import coord.harness.executors  # noqa: F401
+    import coord.controllers
+    import coord.harness.executors
     import coord.sim.loop  # noqa: F401
 
     return os.getpid()
