@@ -128,9 +128,9 @@ def test_two_node_cluster_with_a_node_removed_mid_sweep(tmp_path: Path, capsys) 
             ["sweep", exp, "--db", str(db), "--no-table", "--executor", "ray"])))
         thread.start()
         deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and (not db.exists() or len(rows(db)) < 3):
+        while time.monotonic() < deadline and stored(db) < 3:  # not while the schema is made
             time.sleep(0.2)
-        assert len(rows(db)) < runs, "the sweep ended before the node was removed"
+        assert stored(db) < runs, "the sweep ended before the node was removed"
         cluster.remove_node(worker)  # its running task is retried on the head
         thread.join(timeout=300)
         assert result.get("rc") == 0
@@ -142,6 +142,17 @@ def test_two_node_cluster_with_a_node_removed_mid_sweep(tmp_path: Path, capsys) 
         ray.shutdown()
         cluster.shutdown()
         shutil.rmtree(temp, ignore_errors=True)
+
+
+def stored(db: Path) -> int:
+    """Episodes in `db` so far, read with SQLite alone (0 while the sweep creates it)."""
+    if not db.exists():
+        return 0
+    try:
+        with sqlite3.connect(str(db), timeout=1.0) as conn:
+            return conn.execute("SELECT COUNT(*) FROM episodes").fetchone()[0]
+    except sqlite3.OperationalError:
+        return 0
 
 
 def session_members(sid: int) -> list[int]:
@@ -161,14 +172,7 @@ def session_members(sid: int) -> list[int]:
 
 def wait_for_rows(db: Path, proc: subprocess.Popen, n: int, timeout: float = 120) -> None:
     deadline = time.monotonic() + timeout
-    stored = 0
-    while time.monotonic() < deadline and proc.poll() is None and stored < n:
-        if db.exists():
-            try:
-                with sqlite3.connect(str(db), timeout=1.0) as conn:
-                    stored = conn.execute("SELECT COUNT(*) FROM episodes").fetchone()[0]
-            except sqlite3.OperationalError:
-                stored = 0
+    while time.monotonic() < deadline and proc.poll() is None and stored(db) < n:
         time.sleep(0.05)
     assert proc.poll() is None, "the sweep ended before it could be stopped"
 

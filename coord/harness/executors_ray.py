@@ -2,17 +2,18 @@
 
 Start-up is overlapped with the driver's own work: `start` (called by `coord sweep` before its
 heavy imports) imports Ray in a background thread and, given an address, joins the cluster
-and submits one priming task per cluster CPU, so Ray's workers start and import coord while
-the driver imports, resolves episodes, checks the store and warms numba's caches (in its own
-process: no fork beside Ray's threads). A local Ray is started only once a sweep has episodes
+and submits one priming task per cluster CPU (about 0.5 s), so Ray's workers start and import
+coord while the driver imports, resolves episodes, checks the store and warms numba's caches
+(in its own process: no fork beside Ray's threads). A local Ray is started only once a sweep has episodes
 to run (`prepare`): a rerun with everything stored does not start one. Episodes are submitted
 once the priming tasks are done. One Ray session serves every
 experiment of a `coord sweep`; `close` ends it (a local Ray: its processes are stopped; a
 cluster: the driver disconnects).
 
-At most one task per cluster CPU is in flight, so a task starts about when it is submitted and
-the driver's deadline (the episode timeout plus `GRACE_S`) measures its run; a task past it is
-cancelled (force) and recorded as a timeout. A task whose worker dies (a node lost) is retried
+One task per cluster CPU runs and `QUEUED` more per CPU wait (so a worker that finishes takes
+the next at once, while the driver stores the result); a waiting task counts as started when a
+running one finishes, from when the driver's deadline (the episode timeout plus `GRACE_S`)
+measures its run; a task past it is cancelled (force) and recorded as a timeout. A task whose worker dies (a node lost) is retried
 by Ray (`MAX_RETRIES`); the driver stores a result only once, when it gets it. Workers pin
 their BLAS threads themselves (`ray_worker`) and run the watchdog of `run_task` as well.
 Every node needs the same coord installed (the task carries the resolved episode, not file
@@ -36,6 +37,7 @@ if TYPE_CHECKING:
     from coord.harness.episodes import Task
 
 MAX_RETRIES = 3
+QUEUED = 1  # tasks waiting per CPU, so a worker starts its next episode at once
 PRIME_WAIT_S = 120.0  # episodes are submitted after the priming tasks, or after this
 __all__ = ["ENV", "MAX_RETRIES", "RayExecutor"]
 
@@ -89,6 +91,10 @@ class RayExecutor:
             self._thread = threading.Thread(target=self._session, name="coord-ray",
                                             daemon=True)
             self._thread.start()
+            if self.address is not None:
+                # joined before the driver's own imports, which would slow Ray's import
+                # (one GIL) and so the start of the workers that run beside them
+                self._ready.wait()
 
     def prepare(self) -> None:
         """There are episodes to run: start (or join) Ray now, without waiting for it."""
@@ -176,7 +182,8 @@ class RayExecutor:
     def _run(self, ray: Any, tasks: Iterable[Task]) -> Iterator[tuple[Task, dict[str, Any]]]:
         remote = ray.remote(num_cpus=1, max_retries=MAX_RETRIES)(episode)
         hard = None if self.timeout is None else self.timeout + GRACE_S
-        in_flight: dict[Any, tuple[Task, float]] = {}
+        running: dict[Any, tuple[Task, float]] = {}  # one per CPU: started about now
+        queued: dict[Any, Task] = {}  # next in line: a worker takes one as it finishes
         source = iter(tasks)
         exhausted = False
         limit, checked = 1, -1e9
@@ -185,20 +192,30 @@ class RayExecutor:
                 if time.monotonic() - checked > 5.0:  # nodes may join or leave
                     limit = max(1, int(ray.cluster_resources().get("CPU", 1)))
                     checked = time.monotonic()
-                while not exhausted and len(in_flight) < limit:
+                while len(running) < limit and (queued or not exhausted):
+                    if queued:
+                        ref = next(iter(queued))
+                        task = queued.pop(ref)
+                    else:
+                        task = next(source, None)
+                        if task is None:
+                            exhausted = True
+                            break
+                        ref = remote.remote(task, self.timeout)
+                    running[ref] = (task, time.monotonic() + hard if hard else float("inf"))
+                while not exhausted and len(queued) < QUEUED * limit:
                     task = next(source, None)
                     if task is None:
                         exhausted = True
                         break
-                    deadline = time.monotonic() + hard if hard else float("inf")
-                    in_flight[remote.remote(task, self.timeout)] = (task, deadline)
-                if not in_flight:
+                    queued[remote.remote(task, self.timeout)] = task
+                if not running:
                     return
-                nearest = min(d for _, d in in_flight.values())
+                nearest = min(d for _, d in running.values())
                 wait_s = min(max(0.05, nearest - time.monotonic()), 1.0)
-                ready, _ = ray.wait(list(in_flight), num_returns=1, timeout=wait_s)
+                ready, _ = ray.wait([*running, *queued], num_returns=1, timeout=wait_s)
                 for ref in ready:
-                    task, _ = in_flight.pop(ref)
+                    task = running.pop(ref)[0] if ref in running else queued.pop(ref)
                     try:
                         record = ray.get(ref)
                     except Exception as exc:  # noqa: BLE001 - a lost worker, retries used up
@@ -206,14 +223,14 @@ class RayExecutor:
                                          f"{str(exc).splitlines()[0] if str(exc) else ''}")
                     yield task, record
                 now = time.monotonic()
-                for ref, (task, deadline) in list(in_flight.items()):
+                for ref, (task, deadline) in list(running.items()):
                     if now > deadline:
                         ray.cancel(ref, force=True)
-                        del in_flight[ref]
+                        del running[ref]
                         yield task, failure(TIMEOUT, f"episode exceeded the timeout of "
                                             f"{self.timeout:g} s (Ray task cancelled)")
         finally:
-            for ref in in_flight:
+            for ref in [*running, *queued]:
                 ray.cancel(ref, force=True)
 
 
