@@ -87,7 +87,7 @@ def start_head(tmp: Path) -> tuple[subprocess.Popen, str]:
 
 
 def stop_head(head: subprocess.Popen) -> None:
-    head.send_signal(signal.SIGINT)  # `ray start --block` stops its processes on SIGINT
+    head.terminate()  # `ray start --block` dies, and its processes with it
     try:
         head.wait(timeout=30)
     except subprocess.TimeoutExpired:

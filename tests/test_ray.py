@@ -229,7 +229,7 @@ def ray_head(tmp_path: Path):
         threading.Thread(target=head.stdout.read, daemon=True).start()
         yield f"127.0.0.1:{port}"
     finally:
-        head.send_signal(signal.SIGINT)
+        head.terminate()  # `ray start --block` dies, and its processes with it
         try:
             head.wait(timeout=30)
         except subprocess.TimeoutExpired:
