@@ -10,7 +10,8 @@ T(4 one-step) - 4 x that. Executors: serial, process (2 workers), ray (a local R
 stopped by each sweep, 2 CPUs) and ray-cluster (`--address` of a Ray head with 2 CPUs that
 this script starts once, outside the timings, without BLAS thread variables in its
 environment, and stops at the end; one untimed sweep first, as Ray prestarts workers for the
-first driver only). Repeats alternate the executors.
+first driver only; in this script's session, as Linux's autogroup scheduler gives a session of
+its own a CPU share of its own on a loaded machine). Repeats alternate the executors.
 """
 
 from __future__ import annotations
@@ -73,7 +74,7 @@ def start_head(tmp: Path) -> tuple[subprocess.Popen, str]:
                              "--port", str(port), "--include-dashboard=false",
                              "--disable-usage-stats", "--temp-dir", temp],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True)
+                            process_group=0)  # not a session: an autogroup's CPU share of its own
     assert head.stdout is not None
     for line in head.stdout:  # the head is up once it says it blocks
         if "--block" in line or head.poll() is not None:
@@ -98,7 +99,7 @@ def stop_head(head: subprocess.Popen) -> None:
         pass
 
 
-def summary(rows: dict[str, list[tuple[float, float, float]]]) -> list[str]:
+def summary(rows: dict[str, list[tuple[float, float, float]]], load: float) -> list[str]:
     def med(name: str, i: int) -> float:
         return statistics.median(r[i] for r in rows[name])
 
@@ -106,13 +107,17 @@ def summary(rows: dict[str, list[tuple[float, float, float]]]) -> list[str]:
     out = []
     for name in [n for n in rows if n.startswith("ray")]:
         eps = 40 / med(name, 0)
-        short = 1 - eps / pool
-        verdict = "meets" if short <= TARGET else "does not meet"
-        out.append(f"# {name}: {eps:.2f} episodes/s against the process pool's {pool:.2f}: "
-                   f"{100 * short:.0f} % less ({verdict} the <= {100 * TARGET:.0f} % target); "
-                   f"start-up {med(name, 2):.2f} s against {med('process', 2):.2f} s, "
+        met = "met" if eps >= (1 - TARGET) * pool else "not met"
+        out.append(f"# {name}: {eps:.2f} episodes/s, {100 * eps / pool:.0f} % of the process "
+                   f"pool's {pool:.2f} (target >= {100 * (1 - TARGET):.0f} %: {met}); start-up "
+                   f"{med(name, 2):.2f} s against {med('process', 2):.2f} s, "
                    f"{1e3 * med(name, 1):.1f} ms per episode against "
                    f"{1e3 * med('process', 1):.1f} ms (medians)")
+    if load > 0.5 * (os.cpu_count() or 1):
+        out.append(f"# The machine was loaded (load average {load:.1f} at start on "
+                   f"{os.cpu_count()} CPUs): other jobs' share of the CPUs, not the executors, "
+                   "set the 40-episode times, and the verdicts above say little; only the "
+                   "start-up column compares the executors. Judge the target on a quiet machine.")
     return out
 
 
@@ -124,8 +129,9 @@ def main() -> None:
     a = ap.parse_args()
     command = ("OPENBLAS_NUM_THREADS=1 python results/executors_bench.py --repeat "
                f"{a.repeat}{' --no-cluster' if a.no_cluster else ''}")
+    load = os.getloadavg()[0]
     machine = (f"{platform.node()} {os.cpu_count()} CPUs, Python {platform.python_version()},"
-               f" load average at start {os.getloadavg()[0]:.1f} (the machine is shared)")
+               f" load average at start {load:.1f} (the machine is shared)")
     header = ("executor     run  T(40 VPFM) [s]  episodes/s  T(4 one-step) [s]  "
               "T(40 one-step) [s]  overhead/episode [ms]  start-up [s]")
     lines = ["# coord sweep executors on this machine: wall clock of one `coord sweep` process",
@@ -155,7 +161,7 @@ def main() -> None:
             if head is not None:
                 stop_head(head)
     lines.append(f"# load average at the end {os.getloadavg()[0]:.1f}")
-    verdicts = summary(rows)
+    verdicts = summary(rows, load)
     lines += verdicts + NOTE
     (ROOT / "results" / "executors.txt").write_text("\n".join(lines) + "\n")
     print("\n".join(verdicts))
