@@ -80,7 +80,14 @@ class FakeRay:
 @pytest.fixture
 def fake_ray(monkeypatch) -> FakeRay:
     fake = FakeRay()
+    fake.monitor_stops = 0
+
+    def stop_monitor(ray: FakeRay) -> None:
+        assert ray.up  # before ray.shutdown stops the GCS
+        ray.monitor_stops += 1
+
     monkeypatch.setattr(executors_ray, "_import_ray", lambda: fake)
+    monkeypatch.setattr(executors_ray, "_stop_monitor_first", stop_monitor)
     monkeypatch.setattr(ray_worker, "PINNED", True)  # its tasks run here, after numpy loaded
     return fake
 
@@ -98,6 +105,7 @@ def test_one_local_ray_serves_every_experiment_of_a_sweep(tmp_path: Path, capsys
     assert fake_ray.inits[0]["address"] == "local" and fake_ray.inits[0]["num_cpus"] == 2
     assert "runtime_env" not in fake_ray.inits[0]
     assert fake_ray.threads == ["coord-ray"]  # started beside the driver's work
+    assert fake_ray.monitor_stops == 1
 
 
 def test_a_rerun_with_everything_stored_starts_no_local_ray(tmp_path: Path, capsys,
@@ -128,6 +136,7 @@ def test_a_cluster_is_joined_at_once_and_left_without_stopping_it(tmp_path: Path
     assert fake_ray.inits == [{"address": "10.0.0.1:6379", "log_to_driver": False}]
     executor.close()
     assert fake_ray.shutdowns == 1  # a driver's ray.shutdown only disconnects from a cluster
+    assert fake_ray.monitor_stops == 0  # the cluster's monitor is not ours
     exp = write_experiment(tmp_path, runs=1, t_max="[0.2]")
     assert cli.main(["sweep", exp, "--db", str(tmp_path / "r.db"), "--no-table",
                      "--executor", "ray", "--address", "10.0.0.1:6379"]) == 0
