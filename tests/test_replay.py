@@ -37,11 +37,16 @@ def store(tmp_path_factory):
         yield st
 
 
+def explicit(params: dict) -> dict:
+    """Stored parameters without the preset's name (its keys are stored spelled out)."""
+    return {k: v for k, v in params.items() if not k.endswith(".preset")}
+
+
 @pytest.mark.parametrize("experiment,method,params,scenario", CASES)
 def test_a_stored_episode_runs_again_to_the_same_record(store, experiment, method, params,
                                                         scenario):
     row = next(r for r in store.records(method=method, table=experiment)
-               if r["params"] == params)
+               if explicit(r["params"]) == params)
     prefix = f"{method}."
     ctrl = {k.removeprefix(prefix): v for k, v in params.items() if k.startswith(prefix)}
     scen = {k: v for k, v in params.items() if not k.startswith(prefix)}
