@@ -191,3 +191,17 @@ def test_table5_rows_are_the_use_case_of_the_runs_parameters(paper: dict) -> Non
     assert [ln.split(" | ")[0] for ln in lines] == [
         "| room_reconfiguration", "| room_reconfiguration_disturbed", "| clearing_the_way"]
     assert "| 50 [9-91] (100) |" in lines[1] and "| 100 [21-100] (100) |" in lines[2]
+
+
+def test_a_list_setting_is_labelled_by_its_change_from_the_default():
+    from coord.harness.report import _default, _list_change
+
+    default = _default("vpfm_qp", "constraints")
+    assert "robots" in default
+    lane = [*default[:3], {"name": "user_lane", "look_ahead": 2.0}, *default[3:]]
+    assert _list_change(lane, default) == "+user_lane(look_ahead=2.0)"
+    assert _list_change([e for e in default if e != "walls"] + ["accel"], default) == \
+        "+accel -walls"
+    assert _list_change(list(reversed(default)), default) is None  # order only: full list shown
+    assert _list_change("robots", default) is None
+    assert _default("vpfm_qp", "no_such_key") is None

@@ -287,12 +287,49 @@ def _label(group: dict[str, Any] | None, method: str, key: str | None, dup: bool
 
     def item(k: str, v: Any) -> str:
         short = k.removeprefix(prefix)
+        change = _list_change(v, _default(method, short)) if k.startswith(prefix) else None
         k = short if short not in group["params"] else k  # a scenario key of the same name
+        if change is not None:
+            return f"{k} {change}"
         return k if v is True else f"{k}=off" if v is None else f"{k}={v}"
 
     extras = ", ".join(([f"preset={preset}"] if preset else [])
                        + [item(k, v) for k, v in sorted(shown.items())])
     return f"{name} ({extras})" if extras else name
+
+
+def _default(method: str, key: str) -> Any:
+    """The default of `method`'s config field `key` (None where it has no such field)."""
+    import dataclasses
+
+    from coord.controllers.base import config_class
+
+    try:
+        fields = {f.name: f for f in dataclasses.fields(config_class(method))}
+    except (KeyError, TypeError, ValueError):
+        return None
+    f = fields.get(key)
+    if f is None or f.default is dataclasses.MISSING:
+        return None
+    return f.default
+
+
+def _list_change(value: Any, default: Any) -> str | None:
+    """A list-valued setting as its change from a list default, e.g. `+user_lane(look_ahead=2)
+    -speed` (None where either is not a list, or only the order differs)."""
+    if not isinstance(value, (list, tuple)) or not isinstance(default, (list, tuple)):
+        return None
+
+    def text(entry: Any) -> str:
+        if isinstance(entry, dict) and "name" in entry:
+            rest = ", ".join(f"{k}={v}" for k, v in sorted(entry.items()) if k != "name")
+            return f"{entry['name']}({rest})" if rest else str(entry["name"])
+        return str(entry)
+
+    now, was = [text(e) for e in value], [text(e) for e in default]
+    added = [f"+{e}" for e in now if e not in was]
+    removed = [f"-{e}" for e in was if e not in now]
+    return " ".join(added + removed) or None
 
 
 def cpu_name() -> str:
