@@ -84,3 +84,58 @@ def test_closing_mid_step_stops_the_solver_processes(monkeypatch):
         ctrl.pool.submit(i, ctrl._prepare(world, i, {})[0])
     ctrl.close()
     assert ctrl.workers == 1 and not any(p.is_alive() for p in procs)
+
+
+def test_solver_processes_exit_when_the_controller_process_is_killed(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = tmp_path / "owner.py"
+    script.write_text("import sys, time\nfrom coord.controllers.cbf_mpc.pool import SolvePool\n"
+                      "p = SolvePool([None, None], 2)\n"
+                      "print(' '.join(str(q.pid) for q in p.procs), flush=True)\n"
+                      "time.sleep(60)\n")
+    owner = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    children = [int(pid) for pid in owner.stdout.readline().split()]
+    assert len(children) == 2
+    owner.send_signal(signal.SIGKILL)
+    owner.wait()
+
+    def alive(pid: int) -> bool:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        with open(f"/proc/{pid}/stat") as f:  # a zombie awaiting its reaper counts as gone
+            return f.read().split(")")[-1].split()[0] != "Z"
+
+    deadline = time.monotonic() + 10.0
+    while any(alive(pid) for pid in children) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    left = [pid for pid in children if alive(pid)]
+    for pid in left:
+        os.kill(pid, signal.SIGKILL)
+    assert not left, "solver processes outlived their controller"
+
+
+def test_a_solver_process_that_died_idle_gives_a_clear_error():
+    p = pool.SolvePool([None], 1)
+    p.procs[0].kill()
+    p.procs[0].join()
+    with pytest.raises(RuntimeError, match="solver process died before solving robot 0"):
+        p.submit(0, [])
+        p.results()
+    p.close()
+
+
+def test_a_ray_worker_solves_the_robots_in_turn(monkeypatch):
+    import importlib
+    import sys
+
+    monkeypatch.setenv(pool.ENV, "auto")
+    monkeypatch.delitem(sys.modules, "coord.harness.ray_worker", raising=False)
+    importlib.import_module("coord.harness.ray_worker")  # what a Ray worker imports first
+    assert pool.worker_count(10) == 1

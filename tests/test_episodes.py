@@ -13,7 +13,8 @@ from test_sweep import ANTIPODAL, rows, write_experiment
 from coord import cli
 from coord.controllers import base as controllers
 from coord.harness import episodes
-from coord.harness.episodes import Job, resolve
+from coord.harness.episodes import Job, canonical_json, resolve
+from coord.harness.migrate import untimed
 from coord.harness.store import LEGACY_SCHEMA, canonical_params
 from coord.harness.sweep import run_seed
 
@@ -193,7 +194,8 @@ def test_migrate_keeps_unclaimed_rows_as_they_are_when_asked(tmp_path: Path, cap
     db = tmp_path / "r.db"
     for exp in (one, two):
         assert cli.main(["sweep", exp, "--db", str(db), "--no-table"]) == 0
-    before = sorted((r["experiment"], r["key"], r["record"] == r["record"]) for r in rows(db))
+    before = sorted((r["experiment"], r["key"], canonical_json(untimed(r["record"])))
+                    for r in rows(db))
     capsys.readouterr()
     assert cli.main(["migrate", str(db), one]) == 2  # "two" is claimed by no file given
     assert "no given experiment file claims it" in capsys.readouterr().err
@@ -201,7 +203,26 @@ def test_migrate_keeps_unclaimed_rows_as_they_are_when_asked(tmp_path: Path, cap
     assert "2 rows migrated" in (err := capsys.readouterr().err)
     assert "2 unclaimed rows kept as they are" in err
     got = rows(db)
-    assert sorted((r["experiment"], r["key"], True) for r in got) == before
+    assert sorted((r["experiment"], r["key"], canonical_json(untimed(r["record"])))
+                  for r in got) == before
     assert {r["settings"]["scenario"]["radius"] for r in got if r["experiment"] == "two"} \
         == {0.2}
     assert cli.main(["migrate", str(db), one, "--keep-unclaimed", "--skip-unclaimed"]) == 2
+
+
+def test_migrate_refuses_a_kept_row_whose_key_holds_another_record(tmp_path: Path,
+                                                                    capsys) -> None:
+    one = write_experiment(tmp_path, name="one", runs=1)
+    db = tmp_path / "r.db"
+    assert cli.main(["sweep", one, "--db", str(db), "--no-table"]) == 0
+    with sqlite3.connect(db) as con:  # a row no file claims, under one's key, another record
+        cols = [c[1] for c in con.execute("PRAGMA table_info(episodes)")]
+        row = dict(zip(cols, con.execute("SELECT * FROM episodes").fetchone()))
+        record = json.loads(row["record"])
+        row.update(experiment="ghost", record=json.dumps({**record, "outcome": "collision"}))
+        con.execute(f"INSERT INTO episodes ({', '.join(cols)}) VALUES "
+                    f"({', '.join('?' * len(cols))})", [row[c] for c in cols])
+    capsys.readouterr()
+    assert cli.main(["migrate", str(db), one, "--keep-unclaimed"]) == 2
+    assert "(kept as it is): its key" in capsys.readouterr().err
+    assert {r["experiment"] for r in rows(db)} == {"one", "ghost"}  # nothing rewritten

@@ -164,6 +164,13 @@ def migrate(source: str | Path, experiment_files: list[str], into: str | Path | 
                 report.problems.append(f"{row['experiment']} {row['method']} {row['params']} "
                                        f"run {row['run']}: its key {task.key[:12]} has a "
                                        f"different record in {target if into else source}")
+        for row in kept:  # kept rows keep their key: it must not hold another record either
+            record = untimed(json.loads(row["record"]))
+            if not same_record(seen.setdefault(row["key"], record), record):
+                report.problems.append(f"{row['experiment']} {row['method']} {row['params']} "
+                                       f"run {row['run']} (kept as it is): its key "
+                                       f"{row['key'][:12]} has a different record in "
+                                       f"{target if into else source}")
         if report.problems:
             store.close()
             if into is None:

@@ -26,6 +26,8 @@ def _one_thread(env: dict[str, str]) -> bool:
 # numpy reads the thread counts when it is loaded: pinned if it was not loaded before us
 PINNED = "numpy" not in sys.modules or _one_thread(dict(os.environ))
 os.environ.update(ENV)
+# the worker is one of the executor's CPUs: CBF-MPC solves its robots in turn here
+os.environ["COORD_NLP_WORKERS"] = "1"  # coord.controllers.cbf_mpc.pool.ENV
 
 
 def prime() -> int:

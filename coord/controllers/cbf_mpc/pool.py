@@ -10,7 +10,7 @@ bit for bit whichever process runs it (IPOPT keeps no state between calls).
 How many processes: the environment variable `COORD_NLP_WORKERS` (a positive integer, or
 `auto`, the default). `auto` is one per usable core (at most one per robot) in a process of
 its own, and 1 (serial, no pool) inside a worker process of a parallel executor, whose
-episodes already use the cores (`coord sweep --jobs N`). It is an execution setting like
+episodes already use the cores (`coord sweep --jobs N`; a Ray worker sets 1 itself). It is an execution setting like
 `--jobs`: not part of the controller config, since it does not change what is computed. A
 daemonic process (which may not start processes) always solves in turn.
 """
@@ -64,7 +64,10 @@ def run_attempts(prob: Any, attempts: list[tuple[str, dict]]) -> dict[str, Any]:
             "solve_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
 
 
-def _serve(conn: Connection, problems: list[Any]) -> None:  # pragma: no cover (child)
+def _serve(conn: Connection, problems: list[Any], inherited: list[Connection]
+           ) -> None:  # pragma: no cover (child)
+    for other in inherited:  # the controller's ends: only the controller may hold them, so
+        other.close()  # that its death (any signal) reaches this process as EOF
     try:
         while True:
             msg = conn.recv()
@@ -88,7 +91,8 @@ class SolvePool:
         self.procs = []
         for _ in range(workers):
             parent, child = ctx.Pipe()
-            proc = ctx.Process(target=_serve, args=(child, problems), daemon=True)
+            proc = ctx.Process(target=_serve, args=(child, problems, [*self.idle, parent]),
+                               daemon=True)
             proc.start()
             child.close()
             self.idle.append(parent)
@@ -111,7 +115,11 @@ class SolvePool:
         while self.idle and self.queue:
             conn = self.idle.pop()
             job = self.queue.popleft()
-            conn.send(job)
+            try:
+                conn.send(job)
+            except OSError:  # BrokenPipeError: the process died while idle
+                raise RuntimeError(f"a CBF-MPC solver process died before solving robot "
+                                   f"{job[0]}") from None
             self.busy[conn] = job[0]
 
     def _collect(self, block: bool) -> None:
