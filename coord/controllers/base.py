@@ -39,6 +39,14 @@ class Controller(Protocol):
     def command(self, world: World, t: float) -> Command: ...
 
 
+def release(controller: Controller) -> None:
+    """End `controller`'s episode: its optional `close()` frees what `reset` started (solver
+    processes)."""
+    close = getattr(controller, "close", None)
+    if close is not None:
+        close()
+
+
 _REGISTRY: dict[str, tuple[Callable[..., Controller], type]] = {}
 _TRANSLATE: dict[str, Callable[..., dict[str, Any]]] = {}
 _LEGACY: dict[str, tuple[str, ...]] = {}

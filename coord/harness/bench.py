@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from coord.controllers import make_controller
+from coord.controllers.base import release
 from coord.errors import CoordError
 from coord.sim import scenarios
 from coord.sim.collision import CollisionWorld
@@ -80,8 +81,7 @@ def time_case(case: Case, method: str = "vpfm", steps: int = 300, seed: int = 0,
                 times = times[:k + 1]
                 break
     workers = int(getattr(ctrl, "workers", 1))  # solver processes (CBF-MPC's pool)
-    if hasattr(ctrl, "close"):
-        ctrl.close()
+    release(ctrl)
     row = {"case": case.name, "method": method, "n_robots": world.n, "steps": len(times),
            "tpi_median_s": float(np.median(times)), "tpi_mean_s": float(times.mean()),
            "tpi_p95_s": float(np.percentile(times, 95))}

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from coord.controllers import Controller, make_controller
+from coord.controllers.base import release
 from coord.sim import record as records
 from coord.sim import scenarios
 from coord.sim.collision import TOUCH_TOL, CollisionWorld
@@ -47,9 +48,12 @@ def run_episode(scenario: scenarios.Scenario, method: str, seed: int,
     rng = np.random.default_rng(seed)
     world = scenarios.build(scenario, rng)
     controller = make_controller(method, controller_overrides)
-    controller.reset(world, rng)
-    episode = simulate(world, controller, scenario.dt, scenario.steps,
-                       keep_trajectory=keep_trajectory)
+    try:
+        controller.reset(world, rng)
+        episode = simulate(world, controller, scenario.dt, scenario.steps,
+                           keep_trajectory=keep_trajectory)
+    finally:
+        release(controller)
     episode.record.update(method=method, seed=int(seed), n_robots=world.n)
     return episode
 
