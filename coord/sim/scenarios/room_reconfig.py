@@ -3,6 +3,12 @@
 Furniture rearranges itself from a structured layout (`start`) or a seeded random one
 (`layout = "random"`: poses drawn uniformly inside the room, each at least `random_gap` from
 the walls and from the pieces drawn before it) to the user-defined formation `targets`.
+`assignment` says which piece takes which target: "index" gives piece i the i-th listed target;
+"nearest" (our choice where the paper is silent: identical pieces are interchangeable) gives
+each group of pieces with identical sizes its group's targets by the least total distance from
+the start positions to the target positions (`scipy.optimize.linear_sum_assignment`), the
+pieces of a size no other piece has keeping theirs. It takes no random draw, so a seed gives
+the same layout and schedule under either rule.
 `disturbances = "random"` adds a seeded schedule of push / pull / stop events
 (`coord.sim.disturbances`); the `events` listed in the file are applied in either case.
 """
@@ -15,6 +21,7 @@ from typing import Any, Literal
 
 import numpy as np
 import shapely
+from scipy.optimize import linear_sum_assignment
 
 from coord.errors import CoordError
 from coord.sim.disturbances import Disturbances, Event, event_problems, random_schedule
@@ -38,6 +45,7 @@ class RoomReconfig(Common):
     targets: tuple[tuple[float, float, float], ...]  # the user-defined formation x, y, phi
     layout: Literal["structured", "random"]
     random_gap: float                         # random layout: clearance to walls, pieces [m]
+    assignment: Literal["index", "nearest"]   # which piece takes which target (docstring)
     v_max: float                              # [m/s]
     wall_buffer: float                        # b of the walls for the DS methods [m]
     disturbances: Literal["none", "random"]
@@ -79,7 +87,10 @@ class RoomReconfig(Common):
         polygons = furniture(self.sizes)
         start = (np.array(self.start, float) if self.layout == "structured"
                  else self.random_layout(polygons, rng))
-        world = make_world(self, polygons, start, np.array(self.targets, float), self.v_max)
+        targets = np.array(self.targets, float)
+        if self.assignment == "nearest":
+            targets = nearest_targets(self.sizes, start, targets)
+        world = make_world(self, polygons, start, targets, self.v_max)
         world.walls = room_walls(self.room, self.wall_thickness)
         world.workspace = tuple(self.room)
         world.wall_buffer = self.wall_buffer
@@ -117,3 +128,18 @@ class RoomReconfig(Common):
                 raise CoordError(f"no room for piece {i} after {_MAX_DRAWS} draws",
                                  field="random_gap")
         return np.array(poses)
+
+
+def nearest_targets(sizes, start: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """`targets` permuted within each group of pieces of identical (width, height) so that the
+    total distance from the start positions to the target positions is least."""
+    groups: dict[tuple[float, float], list[int]] = {}
+    for i, size in enumerate(sizes):
+        groups.setdefault((float(size[0]), float(size[1])), []).append(i)
+    out = targets.copy()
+    for members in groups.values():
+        idx = np.array(members)
+        cost = np.linalg.norm(start[idx, None, :2] - targets[None, idx, :2], axis=2)
+        rows, cols = linear_sum_assignment(cost)
+        out[idx[rows]] = targets[idx[cols]]
+    return out
