@@ -258,3 +258,40 @@ def test_vpfm_qp_with_the_user_lane_leaves_the_users_way_sideways_not_ahead_of_i
         moves[lane] = ep.trajectory[10, 0, :2] - ep.trajectory[0, 0, :2]
     assert moves[False][0] > 2 * abs(moves[False][1])  # herded: ahead of the user
     assert moves[True][1] > 0.2 and moves[True][1] > 2 * abs(moves[True][0])  # sideways
+
+
+def _lane_points(w, look_ahead=2.0):
+    from coord.controllers.qp.constraints.user_lane import lane_rows
+
+    robot, d, e, p = lane_rows(w, look_ahead)
+    return {tuple(np.round(q, 9)) for q in p}, d
+
+
+def test_user_lane_stops_at_the_users_goal():
+    # the lane 2 s ahead reaches x = -0.9 + 1.0 = 0.1: the corners and midpoints at x = -0.25
+    # and 0; with the goal at x = -0.1 only the column x = -0.25 lies beside it
+    w = _lane_world(user_at=(-0.9, 0.0))
+    pts = w.control_world()
+    full, _ = _lane_points(w)
+    assert full == {tuple(np.round(q, 9)) for q in pts if q[0] <= 0.1}
+    w.user_goal = np.array([-0.1, 0.0])
+    short, _ = _lane_points(w)
+    assert short == {tuple(np.round(q, 9)) for q in pts if q[0] <= -0.1} and short < full
+    w.user_goal = None  # a world without a known goal: the whole look-ahead
+    assert _lane_points(w)[0] == full
+
+
+def test_user_lane_leaves_out_points_beyond_the_sensing_radius():
+    # the piece 0.6 m beside the path: its points' lateral distances d = y - R are 0.125 (its
+    # near edge), 0.35 and 0.575 m
+    w = _lane_world(user_at=(-0.9, 0.0))
+    w.poses[0, 1] = 0.6
+    pts = w.control_world()
+    beside = pts[pts[:, 0] <= 0.1]
+    keep, d = _lane_points(w)
+    assert keep == {tuple(np.round(q, 9)) for q in beside}
+    assert np.allclose(np.sort(d), np.sort(beside[:, 1] - 0.25))
+    w.sensing_radius[:] = 0.3
+    keep, d = _lane_points(w)
+    assert keep == {tuple(np.round(q, 9)) for q in beside if q[1] - 0.25 <= 0.3}
+    assert len(keep) == 2 and np.allclose(d, 0.125)

@@ -168,3 +168,35 @@ def test_room_rule_stops_the_goal_at_the_inset_wall_instead_of_sliding_along_it(
 def test_unknown_side_rule_is_refused():
     with pytest.raises(ValueError, match="side_rule"):
         AttractorConfig(side_rule="nearest")
+
+
+def test_the_margin_widens_the_sideways_gap_a_goal_needs():
+    # user path 0.55 m beside the goal: 0.55 - (0.25 + 0.25) = 0.05 m to spare without margin
+    states = {}
+    for margin in (0.0, 0.04, 0.06, 0.15):
+        att = DynamicAttractors(_world(), AttractorConfig(margin=margin))
+        _step(att, att.parking[:, :2], -1.0, 0.85)
+        states[margin] = att.state[0]
+    assert states == {0.0: State.HOLDING, 0.04: State.HOLDING, 0.06: State.AVOIDING,
+                      0.15: State.AVOIDING}
+    # the goal moves aside until the gap with the margin is reached, then holds
+    att = DynamicAttractors(_world(), AttractorConfig(margin=0.3))
+    goals = att.parking[:, :2].copy()
+    for x in np.arange(-1.2, -0.6, 0.5 * DT):
+        goals = _step(att, goals, x, 0.0)
+        if att.state[0] == State.HOLDING:
+            break
+    assert att.state[0] == State.HOLDING and goals[0, 1] >= 0.25 + 0.25 + 0.3 - 1e-9
+
+
+def test_the_room_rule_counts_the_margin_in_the_room_a_side_needs():
+    # the goal 0.05 m below the path, 0.5 m above the inset bottom wall: 0.55 m of room below,
+    # enough for 0.25 + 0.25 without margin, not with the default 0.15
+    inset = rectangle(0.5, 0.4).circumradius + 0.15
+    y = -1.5 + inset + 0.5
+    for margin, down in ((0.0, True), (0.15, False)):
+        att = DynamicAttractors(_world(((0.0, y, 0.0),)),
+                                AttractorConfig(side_rule="room", margin=margin))
+        goals = _step(att, att.parking[:, :2], -1.0, y + 0.05, workspace=ROOM)
+        assert att.state[0] == State.AVOIDING
+        assert (goals[0, 1] < y) == down
