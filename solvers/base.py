@@ -244,6 +244,10 @@ class Solver(Protocol):
         """``solve_batch(stack.qps())`` for a ``solvers.stack.Stack``."""
         ...
 
+    def solve_stack_result(self, stack: Any) -> Any:
+        """``solve_stack``'s solutions as a ``solvers.stack.StackResult``."""
+        ...
+
 
 class SolverBase:
     """Shared plumbing: settings, a name, a looping ``solve_batch``, an UNSUPPORTED result."""
@@ -263,6 +267,12 @@ class SolverBase:
     def solve_stack(self, stack: Any) -> list[Solution]:
         """Default: ``solve_batch`` of the stack's problems (``solvers.stack``)."""
         return self.solve_batch(stack.qps())
+
+    def solve_stack_result(self, stack: Any) -> Any:
+        """Default: ``solve_stack``'s solutions as a ``solvers.stack.StackResult``."""
+        from solvers.stack import StackResult
+
+        return StackResult.of(self.solve_stack(stack), stack.n)
 
     def unsupported(self, reason: str) -> Solution:
         """A ``Status.UNSUPPORTED`` solution explaining why in ``info["message"]``."""

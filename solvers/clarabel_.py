@@ -287,6 +287,12 @@ class ClarabelSolver(SolverBase):
 
         return solve_stack(self, stack)
 
+    def solve_stack_result(self, stack: Any) -> Any:
+        """``solve_stack``'s solutions as a ``StackResult``, from the same native calls."""
+        from solvers.clarabel_stack import solve_stack_result
+
+        return solve_stack_result(self, stack)
+
     def _solve_block(self, layout: _Layout, qps: list[QP]) -> list[Solution] | None:
         k = len(qps)
         try:

@@ -5,18 +5,19 @@ first); a group of several problems gets the native calls ``solve_batch`` makes 
 block-diagonal solver updated, or a new one built from the same CSC arrays), with the data
 built for the whole group at once: the same values in the same order, so x, y, status and
 iterations are bit for bit those of ``solve_batch``. A single problem and a failed block go
-through the per-problem path of ``solve_batch`` itself.
+through the per-problem path of ``solve_batch`` itself. ``solve_stack_result`` makes the same
+calls and keeps x, status, iterations and times as arrays (no ``Solution`` per problem).
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
 from solvers._common import clock, dense_pattern, split_time, upper_pattern
 from solvers.base import Solution, Status
-from solvers.stack import Stack, objectives
+from solvers.stack import SharedCones, Stack, StackResult, objectives
 
 if TYPE_CHECKING:
     from solvers.clarabel_ import ClarabelSolver, _Layout
@@ -31,7 +32,10 @@ def groups(stack: Stack) -> list[list[int]]:
                                 np.isfinite(stack.l)], 1)
     else:
         kinds = np.zeros((n, 0), bool)
-    cones = [tuple(c.rows for c in stack.cone(i)) for i in range(n)]
+    if isinstance(stack.cones, SharedCones):  # one cone structure
+        cones = [stack.cones.rows] * n
+    else:
+        cones = [tuple(c.rows for c in stack.cone(i)) for i in range(n)]
     if (kinds == kinds[:1]).all() and cones.count(cones[0]) == n:
         return [list(range(n))]
     out: dict[tuple, list[int]] = {}
@@ -40,28 +44,64 @@ def groups(stack: Stack) -> list[list[int]]:
     return list(out.values())
 
 
+class _Block(NamedTuple):
+    """A group's joint solve: x (k, n), z (k, n_rows) and what every problem shares."""
+
+    x: np.ndarray
+    z: np.ndarray
+    status: Status
+    native_status: str
+    iterations: int
+    build_s: float
+    solve_s: float
+    hit: bool
+
+
 def solve_stack(solver: ClarabelSolver, stack: Stack) -> list[Solution]:
     out: list[Solution | None] = [None] * len(stack)
     for idx in groups(stack) if len(stack) else []:
-        qp0 = stack.qp(idx[0])
-        layout = solver._layout(qp0)
-        sols = _solve_group(solver, layout, stack, idx) if len(idx) > 1 else None
-        for i, sol in zip(idx, sols or [solver.solve(stack.qp(i)) for i in idx]):
+        layout = solver._layout(stack.qp(idx[0]))
+        block = _solve_group(solver, layout, stack, idx) if len(idx) > 1 else None
+        sols = (_solutions(solver, layout, stack, idx, block) if block is not None
+                else [solver.solve(stack.qp(i)) for i in idx])
+        for i, sol in zip(idx, sols):
             out[i] = sol
     return [s for s in out if s is not None]
 
 
+def solve_stack_result(solver: ClarabelSolver, stack: Stack) -> StackResult:
+    """``StackResult.of(solve_stack(solver, stack))`` from the same native calls, without the
+    per-problem ``Solution`` of a jointly solved group."""
+    out = StackResult.empty(len(stack), stack.n)
+    for idx in groups(stack) if len(stack) else []:
+        layout = solver._layout(stack.qp(idx[0]))
+        block = _solve_group(solver, layout, stack, idx) if len(idx) > 1 else None
+        if block is None:
+            for i in idx:
+                out.put(i, solver.solve(stack.qp(i)))
+            continue
+        k = len(idx)
+        out.x[idx] = block.x
+        out.ok[idx] = True  # a joint solve that is not ok was re-solved one by one
+        b_share, s_share = split_time(block.build_s, k), split_time(block.solve_s, k)
+        for i in idx:
+            out.status[i], out.iterations[i] = block.status.name, block.iterations
+            out.build_time_s[i], out.solve_time_s[i] = b_share, s_share
+    return out
+
+
 def _solve_group(solver: ClarabelSolver, layout: _Layout, stack: Stack,
-                 idx: list[int]) -> list[Solution] | None:
-    """``_solve_block`` of the group ``idx``: its cached block solver updated, or a new one
-    built from the same CSC arrays ``block_diag_csc`` makes, and solved (None: not solved)."""
+                 idx: list[int]) -> _Block | None:
+    """``_solve_block``'s native calls for the group ``idx``: its cached block solver updated,
+    or a new one built from the same CSC arrays ``block_diag_csc`` makes, and solved (None:
+    not solved, or a status that is not ok)."""
     from solvers.clarabel_ import _STATUS
 
     t0 = clock()
     k, n, r = len(idx), stack.n, layout.n_rows
     key = ("block", k) + layout.key
     sel = slice(None) if k == len(stack) else idx
-    P, q = stack.P[sel], stack.q[sel]
+    q = stack.q[sel]
     p_data, a_data, b = _data(solver, layout, stack, sel, idx)
     native, build = solver._cache.get(key), 0.0
     hit = native is not None
@@ -90,14 +130,24 @@ def _solve_group(solver: ClarabelSolver, layout: _Layout, stack: Stack,
     status = _STATUS.get(status_name, Status.OTHER)
     if not status.ok:
         return None
-    xs = x.reshape(k, n)
-    ys = _row_duals(layout, z.reshape(k, r), stack.m)
-    obj = objectives(P, q, xs)
-    b_share, s_share = split_time(build, k), split_time(solve_s, k)
-    return [Solution(x=xs[j], status=status, y=ys[j], objective=float(obj[j]),
-                     iterations=iters, build_time_s=b_share, solve_time_s=s_share,
+    return _Block(x.reshape(k, n), z.reshape(k, r), status, status_name, iters, build, solve_s,
+                  hit)
+
+
+def _solutions(solver: ClarabelSolver, layout: _Layout, stack: Stack, idx: list[int],
+               block: _Block) -> list[Solution]:
+    """The ``Solution`` of every problem of a jointly solved group (``_solve_block``'s)."""
+    k = len(idx)
+    sel = slice(None) if k == len(stack) else idx
+    xs = block.x
+    ys = _row_duals(layout, block.z, stack.m)
+    obj = objectives(stack.P[sel], stack.q[sel], xs)
+    b_share, s_share = split_time(block.build_s, k), split_time(block.solve_s, k)
+    return [Solution(x=xs[j], status=block.status, y=ys[j], objective=float(obj[j]),
+                     iterations=block.iterations, build_time_s=b_share, solve_time_s=s_share,
                      backend=solver.name,
-                     info={"native_status": status_name, "cache_hit": hit, "batch_size": k})
+                     info={"native_status": block.native_status, "cache_hit": block.hit,
+                           "batch_size": k})
             for j in range(k)]
 
 
@@ -115,8 +165,10 @@ def _data(solver: ClarabelSolver, layout: _Layout, stack: Stack, sel, idx: list[
         np.multiply(layout.sign, ul[:, layout.b_at], out=bc[:, :nl])
     if nl < r:
         Ac[:, nl:] = layout.template[nl:]
+    shared = isinstance(stack.cones, SharedCones)
     for j, at in enumerate(layout.bound_at):
-        bc[:, at] = [stack.cones[i][j].bound for i in idx]
+        bc[:, at] = stack.cones.bounds[sel, j] if shared else [stack.cones[i][j].bound
+                                                                for i in idx]
     return stack.P[sel][:, rows, cols], Ac.transpose(0, 2, 1).reshape(k, -1), bc
 
 

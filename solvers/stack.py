@@ -1,12 +1,15 @@
 """A stack of same-size QPs as arrays, for back-ends that solve many small problems at once.
 
 ``Stack(P (N, n, n), q (N, n), A (N, m, n) | None, l, u (N, m), cones)`` holds N problems of
-``n`` variables and ``m`` rows each (``cones[i]``: problem i's SOCs). ``stack.qps()`` are the
-same problems as ``QP`` objects (views, unchecked: the caller guarantees them valid, as for
-``QP.trusted``). ``Solver.solve_stack(stack)`` returns what ``solve_batch(stack.qps())``
-returns; a back-end may do it without the per-problem objects (``clarabel``: the same native
-calls on the same data, so x, y, status and iterations are bit for bit those of
-``solve_batch``; the objective is computed for the whole stack at once, equal to rounding).
+``n`` variables and ``m`` rows each (``cones[i]``: problem i's SOCs, from a list of tuples or
+a ``SharedCones``: the same cone rows for every problem, each with its own bounds).
+``stack.qps()`` are the same problems as ``QP`` objects (views, unchecked: the caller
+guarantees them valid, as for ``QP.trusted``). ``Solver.solve_stack(stack)`` returns what
+``solve_batch(stack.qps())`` returns; a back-end may do it without the per-problem objects
+(``clarabel``: the same native calls on the same data, so x, y, status and iterations are bit
+for bit those of ``solve_batch``; the objective is computed for the whole stack at once, equal
+to rounding). ``Solver.solve_stack_result(stack)`` is the part of those solutions a
+controller reads (x, status, iterations, times) as a ``StackResult`` of arrays and lists.
 """
 
 from __future__ import annotations
@@ -15,7 +18,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from solvers.base import QP, SOC
+from solvers.base import QP, SOC, Solution
+
+
+@dataclass(frozen=True)
+class SharedCones:
+    """The cones of a stack whose problems share the cone rows: problem i has
+    ``SOC(rows[j], float(bounds[i, j]))`` for every j (``bounds`` (N, len(rows)))."""
+
+    rows: tuple[tuple[int, ...], ...]
+    bounds: np.ndarray
+
+    def __len__(self) -> int:
+        return self.bounds.shape[0]
+
+    def __getitem__(self, i: int) -> tuple[SOC, ...]:
+        return tuple(SOC(r, float(b)) for r, b in zip(self.rows, self.bounds[i]))
 
 
 @dataclass
@@ -27,7 +45,7 @@ class Stack:
     A: np.ndarray | None = None
     l: np.ndarray | None = None
     u: np.ndarray | None = None
-    cones: list[tuple[SOC, ...]] | None = None
+    cones: list[tuple[SOC, ...]] | SharedCones | None = None
 
     def __len__(self) -> int:
         return self.P.shape[0]
@@ -50,6 +68,39 @@ class Stack:
 
     def qps(self) -> list[QP]:
         return [self.qp(i) for i in range(len(self))]
+
+
+@dataclass
+class StackResult:
+    """Of the solutions of a stack's problems: x (N, n) (NaN rows where not ``ok``), ok (N,),
+    and per problem the status name, iterations, build and solve time (``Solution``'s)."""
+
+    x: np.ndarray
+    ok: np.ndarray
+    status: list[str]
+    iterations: list[int | None]
+    build_time_s: list[float]
+    solve_time_s: list[float]
+
+    @classmethod
+    def empty(cls, N: int, n: int) -> StackResult:
+        return cls(np.full((N, n), np.nan), np.zeros(N, bool), [""] * N, [None] * N,
+                   [0.0] * N, [0.0] * N)
+
+    def put(self, i: int, sol: Solution) -> None:
+        """Problem i's entries from its ``Solution``."""
+        self.ok[i] = sol.status.ok
+        if sol.status.ok:
+            self.x[i] = sol.x
+        self.status[i], self.iterations[i] = sol.status.name, sol.iterations
+        self.build_time_s[i], self.solve_time_s[i] = sol.build_time_s, sol.solve_time_s
+
+    @classmethod
+    def of(cls, solutions: list[Solution], n: int) -> StackResult:
+        out = cls.empty(len(solutions), n)
+        for i, sol in enumerate(solutions):
+            out.put(i, sol)
+        return out
 
 
 def objectives(P: np.ndarray, q: np.ndarray, x: np.ndarray) -> np.ndarray:

@@ -109,6 +109,18 @@ def restore_x(T: np.ndarray, x: np.ndarray | None) -> np.ndarray | None:
     return None if x is None else np.asarray(T) @ x
 
 
+def restore_many(T: np.ndarray | None, x: np.ndarray) -> np.ndarray:
+    """``x = T x'`` of stacked problems, ``T (N, n, n)``, ``x' (N, n)`` (``T`` None: ``x'``),
+    as ``T[i] @ x'[i]`` row by row; a diagonal ``T`` (``diagonal``'s) as ``x' d``, the same
+    values (its other terms are exact zeros; a zero's sign aside)."""
+    if T is None:
+        return x
+    d = np.diagonal(T, axis1=-2, axis2=-1)
+    if np.array_equal(T, d[..., None] * np.eye(T.shape[-1])):
+        return x * d
+    return np.stack([T[i] @ x[i] for i in range(len(x))]).reshape(x.shape)
+
+
 def restore_solution(sol: Solution, T: np.ndarray) -> Solution:
     """The solution of the original QP from one of ``transform_qp(qp, T)``: ``x = T x'``
     (and the last iterate); ``y``, objective, status and timings unchanged."""
@@ -118,5 +130,5 @@ def restore_solution(sol: Solution, T: np.ndarray) -> Solution:
     return replace(sol, x=restore_x(T, sol.x), info=info)
 
 
-__all__ = ["diagonal", "restore_solution", "restore_x", "transform_arrays", "transform_qp",
+__all__ = ["diagonal", "restore_many", "restore_solution", "restore_x", "transform_arrays", "transform_qp",
            "whitening"]

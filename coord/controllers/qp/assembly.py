@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from coord.controllers.qp.constraints import BASE_VARIABLES, Barrier, Context, Fixed
+from solvers.stack import SharedCones
 
 
 @dataclass
@@ -90,7 +91,6 @@ def assemble(blocks: list, ctx: Context, prune_rows: bool):
     """(A (N, m, n), lo, hi, cones per robot) of all blocks at this step."""
     lay, nv, n = ctx.layout, ctx.n_vars, ctx.world.n
     parts_a, parts_lo, parts_hi, fixed = [], [], [], []
-    cones: list[tuple] = [() for _ in range(n)]
     for out in block_rows(blocks, ctx, prune_rows):
         if isinstance(out, Barrier):
             a, lo, hi = pad(out, n, nv)
@@ -107,12 +107,23 @@ def assemble(blocks: list, ctx: Context, prune_rows: bool):
         parts_a.append(out.a)
         parts_lo.append(out.lo)
         parts_hi.append(out.hi)
-        if out.cones is not None:
-            cones = [c + extra for c, extra in zip(cones, out.cones)]
+    cones = join_cones([out.cones for out in fixed if out.cones is not None], n)
     if not parts_a:
         return np.zeros((n, 0, nv)), np.zeros((n, 0)), np.zeros((n, 0)), cones
     return (np.concatenate(parts_a, 1), np.concatenate(parts_lo, 1),
             np.concatenate(parts_hi, 1), cones)
+
+
+def join_cones(parts: list, n: int) -> list[tuple] | SharedCones:
+    """Every robot's cones of the blocks' `parts` (block order): one `SharedCones` when each
+    part is one, else a tuple per robot."""
+    if parts and all(isinstance(p, SharedCones) for p in parts):
+        return SharedCones(sum((p.rows for p in parts), ()),
+                           np.concatenate([p.bounds for p in parts], 1))
+    cones: list[tuple] = [() for _ in range(n)]
+    for part in parts:
+        cones = [c + tuple(part[i]) for i, c in enumerate(cones)]
+    return cones
 
 
 def layout_slacks(lay: dict[str, int]) -> list[str]:

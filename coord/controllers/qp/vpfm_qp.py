@@ -40,6 +40,7 @@ from coord.controllers.qp.assembly import assemble, block_rows, layout
 from coord.errors import CoordError
 from coord.sim.proximity import sense
 from coord.sim.world import World, limit_speed
+from solvers.transform import restore_many
 
 CONE_BACKENDS = ("clarabel", "cvxpy-clarabel")
 DEFAULT_CONSTRAINTS = ("robots", "walls", "user", "omega", "speed")
@@ -164,25 +165,18 @@ class VPFMQP(VPFM):
         return T
 
     def command(self, world: World, t: float) -> Command:
-        solutions = self.solver.solve_stack(self.stack(world, cone=self.uses_cone))
-        xi = np.zeros((world.n, 3))
-        calls: list[dict[str, Any]] = []
-        fallbacks = 0
-        T = self.last_map
+        res = self.solver.solve_stack_result(self.stack(world, cone=self.uses_cone))
+        x = restore_many(self.last_map, res.x)  # x = T x'
+        xi = np.where(res.ok[:, None], x[:, :3], 0.0)  # a robot whose solve failed: stop
         slack_at = [self.layout.index[s] for s in self.layout.slacks]
-        for i, sol in enumerate(solutions):
-            x = None if not sol.status.ok else sol.x if T is None else T[i] @ sol.x
-            if x is not None:
-                xi[i] = x[:3]
-            else:
-                fallbacks += 1  # the safe command: stop
-            slack = 0.0 if x is None or not slack_at else float(
-                x[slack_at[0]] if len(slack_at) == 1 else max(x[slack_at]))
-            calls.append({"robot": i, "status": sol.status.name, "build_s": sol.build_time_s,
-                          "solve_s": sol.solve_time_s, "iterations": sol.iterations,
-                          "slack": slack})
+        slack = (np.where(res.ok, x[:, slack_at].max(1), 0.0) if slack_at
+                 else np.zeros(world.n)).tolist()
+        calls = [{"robot": i, "status": st, "build_s": b, "solve_s": so, "iterations": it,
+                  "slack": sl}
+                 for i, (st, b, so, it, sl) in enumerate(zip(
+                     res.status, res.build_time_s, res.solve_time_s, res.iterations, slack))]
         xi = self.finish(world, limit_speed(xi, world.v_max, world.omega_max))
-        return Command(xi, StepInfo(solver_calls=calls, fallbacks=fallbacks))
+        return Command(xi, StepInfo(solver_calls=calls, fallbacks=int((~res.ok).sum())))
 
     @property
     def uses_cone(self) -> bool:

@@ -30,6 +30,7 @@ from coord import config
 from coord.errors import CoordError
 from coord.sim.proximity import Proximity
 from coord.sim.world import World
+from solvers.stack import SharedCones
 
 BASE_VARIABLES = ("vx", "vy", "omega")
 
@@ -49,12 +50,13 @@ class Context:
 
 @dataclass
 class Fixed:
-    """Rows ``lo <= a x <= hi``, (N, m, n_vars), (N, m), (N, m), and per robot its cones."""
+    """Rows ``lo <= a x <= hi``, (N, m, n_vars), (N, m), (N, m), and per robot its cones (a
+    list of tuples of `solvers.SOC`, or a `solvers.stack.SharedCones`)."""
 
     a: np.ndarray
     lo: np.ndarray
     hi: np.ndarray
-    cones: list[tuple] | None = None
+    cones: list[tuple] | SharedCones | None = None
 
 
 @dataclass

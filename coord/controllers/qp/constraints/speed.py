@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from coord.controllers.qp.constraints import Context, Fixed, block
+from solvers.stack import SharedCones
 
 
 @dataclass(frozen=True)
@@ -40,10 +41,10 @@ class Speed:
         key = (ctx.cone, nv, ctx.kgon_sides)
         if key not in self._cache:
             cols = (lay["vx"], lay["vy"])
-            if ctx.cone:
+            if ctx.cone:  # robot i: SOC(cols, v_max[i])
                 out = Fixed(np.zeros((world.n, 0, nv)), np.zeros((world.n, 0)),
                             np.zeros((world.n, 0)),
-                            [(solvers.SOC(cols, float(v)),) for v in world.v_max])
+                            SharedCones((cols,), np.array(world.v_max, float).reshape(-1, 1)))
             else:
                 kg = [solvers.inscribed_kgon_rows(cols, float(v), ctx.kgon_sides, nv)
                       for v in world.v_max]
