@@ -232,14 +232,15 @@ def closest_points(points: np.ndarray, polygon: np.ndarray, edges_a: np.ndarray,
 
 
 @numba.njit(cache=True, nogil=True)
-def point_to_polygon(px: float, py: float, ea: np.ndarray, eb: np.ndarray):
-    """(distance, closest x, closest y, inside) of point (px, py) to the polygon with edges
-    ea, eb (E, 2): nearest point over all segments, and the crossing number of a ray toward +x
-    for the inside test (zero-length padding edges count for neither)."""
+def point_to_polygon(px: float, py: float, ea: np.ndarray, eb: np.ndarray, k: int):
+    """(distance, closest x, closest y, inside) of point (px, py) to polygon k with edges
+    ea[k], eb[k] (ea, eb (N, E, 2)): nearest point over all segments, and the crossing number
+    of a ray toward +x for the inside test (zero-length padding edges count for neither).
+    Indexed in place (no slice of ea, eb per query)."""
     best, bx, by = np.inf, 0.0, 0.0
     crossings = 0
-    for e in range(ea.shape[0]):
-        ax, ay, qx, qy = ea[e, 0], ea[e, 1], eb[e, 0], eb[e, 1]
+    for e in range(ea.shape[1]):
+        ax, ay, qx, qy = ea[k, e, 0], ea[k, e, 1], eb[k, e, 0], eb[k, e, 1]
         ux, uy = qx - ax, qy - ay
         den = ux * ux + uy * uy
         t = 0.0
@@ -265,7 +266,7 @@ def outward_normal(px: float, py: float, cx: float, cy: float, d: float, inside:
 def _closest_many(points, polygon, ea, eb, dist, closest, normal, inside):  # pragma: no cover
     for r in range(points.shape[0]):
         px, py, k = points[r, 0], points[r, 1], polygon[r]
-        d, cx, cy, ins = point_to_polygon(px, py, ea[k], eb[k])
+        d, cx, cy, ins = point_to_polygon(px, py, ea, eb, k)
         dist[r], closest[r, 0], closest[r, 1], inside[r] = d, cx, cy, ins
         normal[r, 0], normal[r, 1] = outward_normal(px, py, cx, cy, d, ins)
 
@@ -279,3 +280,56 @@ def candidate_pairs(centres: np.ndarray, reach: float) -> tuple[np.ndarray, np.n
     k = np.concatenate([pairs[:, 1], pairs[:, 0]])
     order = np.lexsort((k, i))
     return i[order].astype(np.intp), k[order].astype(np.intp)
+
+
+def near_pairs(centres: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
+    """Ordered pairs (i, k), i != k, sorted by i then k: every pair of `candidate_pairs`, and
+    possibly pairs up to a relative 1e-9 beyond `reach` (for culling where such pairs are
+    dropped later anyway), by a sweep along x: no tree to build."""
+    if len(centres) < 2:
+        return np.empty(0, dtype=np.intp), np.empty(0, dtype=np.intp)
+    c = np.ascontiguousarray(centres, dtype=np.float64)
+    return _near_pairs(c, float(reach) * (1.0 + 1e-9))
+
+
+@numba.njit(cache=True, nogil=True)
+def _near_pairs(c, reach):  # pragma: no cover
+    n = c.shape[0]
+    order = np.argsort(c[:, 0])
+    count = np.zeros(n, np.int64)
+    _sweep(c, order, reach, count, np.empty(0, np.intp))  # pairs per robot
+    start = np.zeros(n + 1, np.int64)
+    start[1:] = np.cumsum(count)
+    k_out = np.empty(start[n], np.intp)
+    _sweep(c, order, reach, start[:-1].copy(), k_out)
+    i_out = np.empty(start[n], np.intp)
+    for i in range(n):
+        i_out[start[i]:start[i + 1]] = i
+        for a in range(start[i] + 1, start[i + 1]):  # insertion sort of i's few neighbours
+            k, b = k_out[a], a
+            while b > start[i] and k_out[b - 1] > k:
+                k_out[b] = k_out[b - 1]
+                b -= 1
+            k_out[b] = k
+    return i_out, k_out
+
+
+@numba.njit(cache=True, nogil=True)
+def _sweep(c, order, reach, at, k_out):  # pragma: no cover
+    """Every pair within reach, along x in `order`: k_out[at[i]] = k, at[i] += 1 for both
+    ends (an empty k_out: only count)."""
+    r2 = reach * reach
+    n = len(order)
+    for a in range(n):
+        i = order[a]
+        for b in range(a + 1, n):
+            j = order[b]
+            dx = c[j, 0] - c[i, 0]
+            if dx > reach:
+                break
+            dy = c[j, 1] - c[i, 1]
+            if dx * dx + dy * dy <= r2:
+                if len(k_out):
+                    k_out[at[i]], k_out[at[j]] = j, i
+                at[i] += 1
+                at[j] += 1

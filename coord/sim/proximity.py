@@ -2,8 +2,9 @@
 
 Robot k is sensed by robot i when some control point of i lies within i's sensing radius of
 k's boundary (paper Sec. III-A: "R_k enters the sensing range r_sen of R_i"); every control
-point of i then gets one row for k. Candidate pairs are culled first by a KD-tree on
-reference points (reach: the largest sensing radius plus twice the largest circumradius).
+point of i then gets one row for k. Candidate pairs are culled first by the distance of the
+reference points (reach: the largest sensing radius plus twice the largest circumradius; the
+control points lie on the polygons, so a pair farther apart senses nothing).
 Rows are grouped by pair (i, k) in order of i, then k.
 
 Obstacles (walls, then the user; `World.n_obstacles`) follow the robot rows, grouped by robot,
@@ -21,8 +22,8 @@ import numba
 import numpy as np
 
 from coord.sim.geometry import (
-    candidate_pairs,
     closest_points,
+    near_pairs,
     outward_normal,
     point_to_polygon,
     transform,
@@ -47,7 +48,7 @@ def sense(world: World) -> Proximity:
     then obstacles (walls, then the user)."""
     pts = world.control_world()
     reach = float(world.sensing_radius.max() + 2 * world.shapes.circumradius.max())
-    pi, pk = candidate_pairs(world.poses[:, :2], reach)
+    pi, pk = near_pairs(world.poses[:, :2], reach)  # a pair beyond reach senses nothing
     ea, eb = world.shapes.world_edges(world.poses)
     rows = _rows(pts, world.control_start, pi, pk, ea, eb, world.sensing_radius)
     if world.n_obstacles:
@@ -103,7 +104,7 @@ def _wall_rows(pts, owner, ea, eb, r_sen):  # pragma: no cover
     for p in range(n_p):
         px, py = pts[p, 0], pts[p, 1]
         for w in range(n_w):
-            d, cx, cy, inside = point_to_polygon(px, py, ea[w], eb[w])
+            d, cx, cy, inside = point_to_polygon(px, py, ea, eb, w)
             if d > r_sen[owner[p]] and not inside:
                 continue
             point[r], wall[r], dist[r] = p, w, d
@@ -141,7 +142,7 @@ def _rows(pts, cstart, pi, pk, ea, eb, r_sen):  # pragma: no cover
         r0, dmin = r, np.inf
         for p in range(cstart[i], cstart[i + 1]):
             px, py = pts[p, 0], pts[p, 1]
-            d, cx, cy, inside = point_to_polygon(px, py, ea[k], eb[k])
+            d, cx, cy, inside = point_to_polygon(px, py, ea, eb, k)
             point[r], robot[r], nbr[r], dist[r] = p, i, k, d
             closest[r, 0], closest[r, 1] = cx, cy
             normal[r, 0], normal[r, 1] = outward_normal(px, py, cx, cy, d, inside)

@@ -55,13 +55,26 @@ def nearest_pairs(prox: Proximity, max_rows: int) -> tuple[np.ndarray, ...]:
     against i), grouped by robot, nearest first, ties in `point_pairs` order: the rows that
     `barrier.nearest` selects from `point_pairs`, without building the doubled arrays."""
     v = _select(prox.robot, prox.neighbor, prox.distance, prox.n_robots, max_rows)
-    first = v >= 0  # read from i's side (else from k's: roles swapped), row v or -1 - v
-    row = np.where(first, v, -1 - v)
-    own, closest = prox.points[prox.point[row]], prox.closest[row]
-    side = first[:, None]
-    return (np.where(first, prox.robot[row], prox.neighbor[row]),
-            np.where(first, prox.neighbor[row], prox.robot[row]), prox.distance[row],
-            np.where(side, own, closest), np.where(side, closest, own))
+    return _gather(v, prox.robot, prox.neighbor, prox.distance, prox.points, prox.point,
+                   prox.closest)
+
+
+@numba.njit(cache=True, nogil=True)
+def _gather(v, robot, nbr, dist, points, point, closest):  # pragma: no cover
+    """(i, k, d, p_i, p_k) of the selected rows v (row j from i's side: j; from k's: -1 - j,
+    the two ends swapped)."""
+    m = len(v)
+    i, k, d = np.empty(m, np.int64), np.empty(m, np.int64), np.empty(m)
+    p_i, p_k = np.empty((m, 2)), np.empty((m, 2))
+    for r in range(m):
+        first = v[r] >= 0
+        j = v[r] if first else -1 - v[r]
+        own, near = points[point[j]], closest[j]
+        i[r], k[r] = (robot[j], nbr[j]) if first else (nbr[j], robot[j])
+        d[r] = dist[j]
+        a, b = (own, near) if first else (near, own)
+        p_i[r, 0], p_i[r, 1], p_k[r, 0], p_k[r, 1] = a[0], a[1], b[0], b[1]
+    return i, k, d, p_i, p_k
 
 
 @numba.njit(cache=True, nogil=True)
