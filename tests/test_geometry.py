@@ -18,6 +18,7 @@ from coord.sim.geometry import (
     closest_points,
     control_points,
     density,
+    near_pairs,
     rectangle,
     regular_polygon,
     transform,
@@ -432,3 +433,18 @@ def test_density_of_paper_scenarios(file: str, radius: float, percent: float) ->
     # the same from shapely's areas
     shp = sum(shapely.Polygon(p.vertices).area for p in world.polygons)
     assert rho == pytest.approx(shp / total, rel=1e-12)
+
+
+def test_near_pairs_holds_every_candidate_pair_and_nothing_beyond_reach() -> None:
+    rng = np.random.default_rng(52)
+    for n, reach in ((200, 1.3), (200, 2.8), (50, 0.2), (30, 100.0), (2, 0.5)):
+        c = rng.uniform(0, 10, size=(n, 2))
+        c[: n // 4, 0] = np.round(c[: n // 4, 0])  # ties along the sweep axis
+        i, k = near_pairs(c, reach)
+        want_i, want_k = candidate_pairs(c, reach)
+        assert np.array_equal(i, want_i) and np.array_equal(k, want_k)  # none at 1e-9 of reach
+        assert i.dtype == want_i.dtype and k.dtype == want_k.dtype
+    c = np.array([[0.0, 0.0], [1.0, 0.0], [1.0 + 1e-12, 0.0], [1.0 + 1e-6, 0.0]])
+    pairs = set(zip(*(a.tolist() for a in near_pairs(c, 1.0))))
+    assert {(0, 1), (1, 0)} <= pairs and (0, 3) not in pairs and (3, 0) not in pairs
+    assert len(near_pairs(np.zeros((1, 2)), 1.0)[0]) == 0
