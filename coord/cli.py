@@ -87,6 +87,8 @@ def _parser() -> argparse.ArgumentParser:
                    "antipodal_10, hexagons_19, lattice_50, lattice_100, lattice_200, clear_way_18)")
     b.add_argument("--blocks", action="store_true",
                    help="the time each constraint block adds to vpfm_qp (interleaved)")
+    b.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="a controller config key of every timed method (e.g. profile=lean)")
 
     f = sub.add_parser("profile", help="every QP back-end on the same recorded VPFM-QP problems"
                        " (--controller cbf_mpc: every NLP back-end on recorded CBF-MPC NLPs)")
@@ -274,7 +276,8 @@ def _print_rows(rows: list[dict], as_json: bool, fmt) -> None:
 
 
 def _cmd_bench(a: argparse.Namespace) -> int:
-    from coord.controllers import base
+    from coord import config
+    from coord.controllers import base, make_controller
     from coord.harness import bench
 
     if not 1 <= a.steps <= 100_000:
@@ -282,14 +285,20 @@ def _cmd_bench(a: argparse.Namespace) -> int:
     methods = a.method or ["vpfm"]
     for m in methods:
         base.config_class(m)
+    overrides = config.parse_assignments(a.set)
+    for m in methods:  # unknown keys and bad values: clear errors before anything runs
+        make_controller(m, overrides, source="--set")
     cases = bench.select_cases(a.case)
+    if a.blocks and overrides:
+        raise CoordError("--blocks times fixed variants; --set applies to --method only",
+                         field="--set")
     if a.blocks:
         from coord.harness import block_costs
 
         rows = [r for case in cases for r in block_costs.block_costs(case, a.steps)]
         _print_rows(rows, a.json, block_costs.format_rows)
         return 0
-    _print_rows(bench.run(methods, a.steps, cases), a.json, bench.format_rows)
+    _print_rows(bench.run(methods, a.steps, cases, overrides), a.json, bench.format_rows)
     return 0
 
 

@@ -181,6 +181,7 @@ _PROFILES: dict[str, dict[str, Any]] = {
     "default": {},
     "realtime": {"eps_abs": 1e-3, "eps_rel": 1e-3, "max_iter": 1000, "warm_start": False},
     "high_accuracy": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 20000, "polish": True},
+    "lean": {"refine": False},
 }
 
 
@@ -189,7 +190,8 @@ class Settings:
     """Back-end independent options; each back-end translates them to its own.
 
     ``time_limit_s=None`` means no limit. ``warm_start`` only matters for back-ends that
-    can (osqp, casadi plugins, cvxpy); ``polish`` only for ADMM back-ends (osqp).
+    can (osqp, casadi plugins, cvxpy); ``polish`` only for ADMM back-ends (osqp); ``refine``
+    (iterative refinement of every KKT solve) only for clarabel.
     """
 
     eps_abs: float = 1e-6
@@ -198,6 +200,7 @@ class Settings:
     time_limit_s: float | None = None
     warm_start: bool = True
     polish: bool = True
+    refine: bool = True
     verbose: bool = False
 
     def __post_init__(self) -> None:
@@ -212,7 +215,9 @@ class Settings:
     @staticmethod
     def profile(name: str) -> Settings:
         """Named profile: ``default`` (1e-6, polish), ``realtime`` (1e-3, 1000 iterations,
-        polish, no warm start), ``high_accuracy`` (1e-9, 20000 iterations, polish).
+        polish, no warm start), ``high_accuracy`` (1e-9, 20000 iterations, polish), ``lean``
+        (``default`` without clarabel's iterative refinement: its KKT solves cost about a
+        third less, the iterates differ by rounding).
 
         ``realtime`` relies on the polish for accuracy: on the VPFM-QP problems OSQP at 1e-3
         with polish is both faster and more accurate (99th percentile 1e-7) than at 1e-4

@@ -72,6 +72,7 @@ def clarabel_settings(s: Settings) -> Any:
     cs.time_limit = float("inf") if s.time_limit_s is None else float(s.time_limit_s)
     cs.verbose = bool(s.verbose)
     cs.presolve_enable = False
+    cs.iterative_refinement_enable = bool(s.refine)
     cs.chordal_decomposition_enable = False
     return cs
 

@@ -110,9 +110,11 @@ def select_cases(names: list[str] | None) -> tuple[Case, ...]:
     return tuple(known[n] for n in dict.fromkeys(names))
 
 
-def run(methods: list[str], steps: int = 300,
-        cases: tuple[Case, ...] = CASES) -> list[dict[str, Any]]:
-    return [time_case(case, m, steps) for m in methods for case in cases]
+def run(methods: list[str], steps: int = 300, cases: tuple[Case, ...] = CASES,
+        overrides: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+    """`time_case` of every method on every case, the methods' configs with `overrides`."""
+    return [time_case(case, m, steps, overrides=overrides or None) for m in methods
+            for case in cases]
 
 
 def format_rows(rows: list[dict[str, Any]]) -> str:

@@ -50,7 +50,8 @@ DEFAULT_CONSTRAINTS = ("robots", "walls", "user", "omega", "speed")
 class VPFMQPConfig(VPFMConfig):
     solver: str = "clarabel"  # a back-end of `solvers.available()` (ADMM, osqp, needs many
     # iterations here: H is ill-conditioned when one control point dominates the weights)
-    profile: Literal["default", "realtime", "high_accuracy"] = "default"  # `solvers` settings
+    # `solvers` settings; "lean": default without Clarabel's iterative refinement (faster)
+    profile: Literal["default", "realtime", "high_accuracy", "lean"] = "default"
     # the QP's blocks (`coord methods` lists them), each a name or {name = "...", keys...}
     constraints: tuple[str | dict[str, Any], ...] = DEFAULT_CONSTRAINTS
     cone: Literal["auto", "soc", "kgon"] = "auto"  # auto: a cone where the back-end has cones
