@@ -373,7 +373,7 @@ def test_bench_blocks_times_every_block_on_the_same_states(capsys):
     rows = [json.loads(x) for x in capsys.readouterr().out.strip().splitlines()]
     costs = {r["block"] for r in rows if "block_cost_s" in r}
     assert costs == {"robots", "omega", "speed", "accel", "wheels", "walls", "user",
-                     "workspace"}
+                     "workspace", "user_lane"}
     assert next(r for r in rows if r["variant"] == "default")["vs_default"] == 1.0
 
 

@@ -22,7 +22,7 @@ from coord.harness.bench import SCENARIOS, Case
 from coord.sim import scenarios
 
 LIMITS = {"accel_max": 10.0, "alpha_max": 10.0}
-EXTRA_BLOCKS = ("accel", "wheels", "workspace")
+EXTRA_BLOCKS = ("accel", "user_lane", "wheels", "workspace")  # the blocks off by default
 
 
 def variants() -> dict[str, tuple[str, dict[str, Any]]]:
