@@ -18,13 +18,13 @@ from coord.sim.geometry import (
     closest_points,
     control_points,
     density,
-    near_pairs,
     rectangle,
     regular_polygon,
     transform,
     transform_many,
     wrap_angle,
 )
+from coord.sim.pairs import near_pairs
 
 ROOT = Path(__file__).resolve().parents[1]
 

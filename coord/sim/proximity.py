@@ -23,11 +23,11 @@ import numpy as np
 
 from coord.sim.geometry import (
     closest_points,
-    near_pairs,
     outward_normal,
     point_to_polygon,
     transform,
 )
+from coord.sim.pairs import near_pairs
 from coord.sim.world import World
 
 
