@@ -10,11 +10,11 @@ structures), then the slacks' rows s >= 0, then the fixed blocks' rows (list ord
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from coord.controllers.qp.constraints import BASE_VARIABLES, Barrier, Context, Fixed
-from solvers.stack import SharedCones
 
 
 @dataclass
@@ -114,9 +114,11 @@ def assemble(blocks: list, ctx: Context, prune_rows: bool):
             np.concatenate(parts_hi, 1), cones)
 
 
-def join_cones(parts: list, n: int) -> list[tuple] | SharedCones:
+def join_cones(parts: list, n: int) -> list[tuple] | Any:
     """Every robot's cones of the blocks' `parts` (block order): one `SharedCones` when each
     part is one, else a tuple per robot."""
+    from solvers.stack import SharedCones
+
     if parts and all(isinstance(p, SharedCones) for p in parts):
         return SharedCones(sum((p.rows for p in parts), ()),
                            np.concatenate([p.bounds for p in parts], 1))

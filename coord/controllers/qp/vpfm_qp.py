@@ -40,7 +40,6 @@ from coord.controllers.qp.assembly import assemble, block_rows, layout
 from coord.errors import CoordError
 from coord.sim.proximity import sense
 from coord.sim.world import World, limit_speed
-from solvers.transform import restore_many
 
 CONE_BACKENDS = ("clarabel", "cvxpy-clarabel")
 DEFAULT_CONSTRAINTS = ("robots", "walls", "user", "omega", "speed")
@@ -166,6 +165,8 @@ class VPFMQP(VPFM):
         return T
 
     def command(self, world: World, t: float) -> Command:
+        from solvers.transform import restore_many
+
         res = self.solver.solve_stack_result(self.stack(world, cone=self.uses_cone))
         x = restore_many(self.last_map, res.x)  # x = T x'
         xi = np.where(res.ok[:, None], x[:, :3], 0.0)  # a robot whose solve failed: stop

@@ -22,7 +22,7 @@ import importlib
 import pkgutil
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -30,7 +30,9 @@ from coord import config
 from coord.errors import CoordError
 from coord.sim.proximity import Proximity
 from coord.sim.world import World
-from solvers.stack import SharedCones
+
+if TYPE_CHECKING:
+    from solvers.stack import SharedCones
 
 BASE_VARIABLES = ("vx", "vy", "omega")
 

@@ -12,7 +12,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from coord.controllers.qp.constraints import Context, Fixed, block
-from solvers.stack import SharedCones
 
 
 @dataclass(frozen=True)
@@ -36,6 +35,7 @@ class Speed:
 
     def rows(self, ctx: Context) -> Fixed:
         import solvers
+        from solvers.stack import SharedCones
 
         world, lay, nv = ctx.world, ctx.layout, ctx.n_vars
         key = (ctx.cone, nv, ctx.kgon_sides)
