@@ -72,6 +72,7 @@ def clarabel_settings(s: Settings) -> Any:
     cs.time_limit = float("inf") if s.time_limit_s is None else float(s.time_limit_s)
     cs.verbose = bool(s.verbose)
     cs.presolve_enable = False
+    cs.iterative_refinement_enable = bool(s.refine)
     cs.chordal_decomposition_enable = False
     return cs
 
@@ -286,6 +287,12 @@ class ClarabelSolver(SolverBase):
         from solvers.clarabel_stack import solve_stack
 
         return solve_stack(self, stack)
+
+    def solve_stack_result(self, stack: Any) -> Any:
+        """``solve_stack``'s solutions as a ``StackResult``, from the same native calls."""
+        from solvers.clarabel_stack import solve_stack_result
+
+        return solve_stack_result(self, stack)
 
     def _solve_block(self, layout: _Layout, qps: list[QP]) -> list[Solution] | None:
         k = len(qps)

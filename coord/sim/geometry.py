@@ -232,14 +232,15 @@ def closest_points(points: np.ndarray, polygon: np.ndarray, edges_a: np.ndarray,
 
 
 @numba.njit(cache=True, nogil=True)
-def point_to_polygon(px: float, py: float, ea: np.ndarray, eb: np.ndarray):
-    """(distance, closest x, closest y, inside) of point (px, py) to the polygon with edges
-    ea, eb (E, 2): nearest point over all segments, and the crossing number of a ray toward +x
-    for the inside test (zero-length padding edges count for neither)."""
+def point_to_polygon(px: float, py: float, ea: np.ndarray, eb: np.ndarray, k: int):
+    """(distance, closest x, closest y, inside) of point (px, py) to polygon k with edges
+    ea[k], eb[k] (ea, eb (N, E, 2)): nearest point over all segments, and the crossing number
+    of a ray toward +x for the inside test (zero-length padding edges count for neither).
+    Indexed in place (no slice of ea, eb per query)."""
     best, bx, by = np.inf, 0.0, 0.0
     crossings = 0
-    for e in range(ea.shape[0]):
-        ax, ay, qx, qy = ea[e, 0], ea[e, 1], eb[e, 0], eb[e, 1]
+    for e in range(ea.shape[1]):
+        ax, ay, qx, qy = ea[k, e, 0], ea[k, e, 1], eb[k, e, 0], eb[k, e, 1]
         ux, uy = qx - ax, qy - ay
         den = ux * ux + uy * uy
         t = 0.0
@@ -265,7 +266,7 @@ def outward_normal(px: float, py: float, cx: float, cy: float, d: float, inside:
 def _closest_many(points, polygon, ea, eb, dist, closest, normal, inside):  # pragma: no cover
     for r in range(points.shape[0]):
         px, py, k = points[r, 0], points[r, 1], polygon[r]
-        d, cx, cy, ins = point_to_polygon(px, py, ea[k], eb[k])
+        d, cx, cy, ins = point_to_polygon(px, py, ea, eb, k)
         dist[r], closest[r, 0], closest[r, 1], inside[r] = d, cx, cy, ins
         normal[r, 0], normal[r, 1] = outward_normal(px, py, cx, cy, d, ins)
 

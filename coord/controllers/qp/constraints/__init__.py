@@ -22,7 +22,7 @@ import importlib
 import pkgutil
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -30,6 +30,9 @@ from coord import config
 from coord.errors import CoordError
 from coord.sim.proximity import Proximity
 from coord.sim.world import World
+
+if TYPE_CHECKING:
+    from solvers.stack import SharedCones
 
 BASE_VARIABLES = ("vx", "vy", "omega")
 
@@ -49,12 +52,13 @@ class Context:
 
 @dataclass
 class Fixed:
-    """Rows ``lo <= a x <= hi``, (N, m, n_vars), (N, m), (N, m), and per robot its cones."""
+    """Rows ``lo <= a x <= hi``, (N, m, n_vars), (N, m), (N, m), and per robot its cones (a
+    list of tuples of `solvers.SOC`, or a `solvers.stack.SharedCones`)."""
 
     a: np.ndarray
     lo: np.ndarray
     hi: np.ndarray
-    cones: list[tuple] | None = None
+    cones: list[tuple] | SharedCones | None = None
 
 
 @dataclass
