@@ -16,6 +16,17 @@ gap = |v x d| / |v| - (half the piece's largest side + user radius + `margin`):
   approach; the goal is kept inside the workspace (inset by the piece's circumradius and
   `wall_clearance`).
 
+Where the release is evaluated (`regroup_when`, our choice where the paper is silent): with
+release(x) = Gamma_u(x) > `regroup_gamma` or cos(v, x - u) < `behind_cos`,
+
+- "goal" (the public code): PARKED iff |v| < `min_speed` or release(g);
+- "piece": PARKED iff |v| < `min_speed` or (release(g) and release(q)), q the piece's
+  reference point (its pose's position). A goal then stays aside while the piece itself is
+  still near and ahead of the user, instead of returning to a parking pose behind the user
+  and drawing the piece back across the user's path. The reference point (not the piece's
+  nearest point to the user) because it is the point the goal's own test uses (a target is a
+  pose of that point), so the two tests compare alike, and it needs no geometry per step.
+
 Which side, and how the workspace bounds the goal (`side_rule`, our choice where the paper is
 silent): "offset" takes the side the goal is on and clamps the goal to the inset workspace
 per coordinate (a path not parallel to a wall then lets the clamped goal slide along that
@@ -64,10 +75,17 @@ class AttractorConfig:
     # side unless its room (to the inset walls) cannot give gap >= 0 while the other side's
     # can, then the other; the goal stops where its ray leaves the inset room.
     side_rule: Literal["offset", "room"] = "offset"
+    # Where the far / behind release is tested (module docstring). "goal": PARKED iff
+    # |v| < min_speed or release(goal); "piece": iff |v| < min_speed or (release(goal) and
+    # release(piece's reference point)), release(x) = Gamma_u(x) > regroup_gamma or
+    # cos(v, x - u) < behind_cos.
+    regroup_when: Literal["goal", "piece"] = "goal"
 
     def __post_init__(self) -> None:
         if self.side_rule not in ("offset", "room"):
             raise ValueError(f"side_rule must be 'offset' or 'room', got {self.side_rule!r}")
+        if self.regroup_when not in ("goal", "piece"):
+            raise ValueError(f"regroup_when must be 'goal' or 'piece', got {self.regroup_when!r}")
 
 
 def gamma_buffer(d: np.ndarray, b: float, beta: float) -> np.ndarray:
@@ -92,9 +110,11 @@ class DynamicAttractors(Process):
         self.avoid_steps = 0
 
     def update(self, goals: np.ndarray, u: np.ndarray, v: np.ndarray, radius: float, dt: float,
-               workspace: tuple[float, float, float, float] | None) -> np.ndarray:
+               workspace: tuple[float, float, float, float] | None,
+               pieces: np.ndarray | None = None) -> np.ndarray:
         """One step of the state machine on goals (N, 2); returns the new goals and updates
-        `state`. Pure in the user's track: tests drive it with hand-built tracks."""
+        `state`. Pure in the user's track: tests drive it with hand-built tracks. `pieces`
+        (N, 2), the pieces' reference points, is needed with `regroup_when = "piece"`."""
         cfg = self.cfg
         goals = np.array(goals, float)
         speed = float(np.hypot(*v))
@@ -107,6 +127,8 @@ class DynamicAttractors(Process):
         else:
             cos = (d @ v) / (dist * speed)
             park = (gam > cfg.regroup_gamma) | (cos < cfg.behind_cos)
+            if cfg.regroup_when == "piece":
+                park &= self._released(np.asarray(pieces, float)[:, :2] - u, v, speed, radius)
         vhat = v / max(speed, 1e-12)
         cross = vhat[0] * d[:, 1] - vhat[1] * d[:, 0]  # signed sideways offset of the goal
         gap = np.abs(cross) - (self.half_side + radius + cfg.margin)
@@ -135,6 +157,14 @@ class DynamicAttractors(Process):
         self.state = np.where(park, State.PARKED, np.where(avoid, State.AVOIDING, State.HOLDING))
         return goals
 
+    def _released(self, d: np.ndarray, v: np.ndarray, speed: float,
+                  radius: float) -> np.ndarray:
+        """(N,) release(x) for the offsets d = x - u (N, 2): far (Gamma_u (9)) or behind."""
+        cfg = self.cfg
+        dist = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-12)
+        gam = gamma_buffer(dist - radius, cfg.user_buffer, cfg.beta)
+        return (gam > cfg.regroup_gamma) | ((d @ v) / (dist * speed) < cfg.behind_cos)
+
     def _reach(self, goals: np.ndarray, direction: np.ndarray,
                workspace: tuple[float, float, float, float]) -> np.ndarray:
         """(N,) how far each goal can move along its unit `direction` (N, 2) and stay in the
@@ -152,7 +182,7 @@ class DynamicAttractors(Process):
         if self.dynamic and world.user is not None:
             world.targets[:, :2] = self.update(world.targets[:, :2], world.user.position,
                                                world.user.velocity, world.user.radius, dt,
-                                               world.workspace)
+                                               world.workspace, world.poses[:, :2])
             self.avoid_steps += int((self.state == State.AVOIDING).sum())
 
     def after_step(self, world: World, t: float) -> None:

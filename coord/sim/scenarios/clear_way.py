@@ -48,6 +48,7 @@ class ClearWay(Common):
     avoid_margin: float
     wall_clearance: float
     avoid_side: Literal["offset", "room"]    # `AttractorConfig.side_rule`
+    regroup_when: Literal["goal", "piece"]   # `AttractorConfig.regroup_when`
 
     def check(self) -> Iterator[tuple[str, str]]:
         yield from super().check()
@@ -100,7 +101,8 @@ class ClearWay(Common):
         return AttractorConfig(regroup_gamma=self.regroup_gamma, min_speed=self.min_user_speed,
                                behind_cos=self.behind_cos, gain=self.avoid_gain,
                                margin=self.avoid_margin, user_buffer=self.user_buffer,
-                               wall_clearance=self.wall_clearance, side_rule=self.avoid_side)
+                               wall_clearance=self.wall_clearance, side_rule=self.avoid_side,
+                               regroup_when=self.regroup_when)
 
     def build(self, rng: np.random.Generator) -> World:
         """The initial world; draws: the side, then the start y, then the goal y."""
