@@ -12,7 +12,6 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 import shapely
-from scipy.spatial import cKDTree
 
 from coord.errors import CoordError
 
@@ -273,6 +272,8 @@ def _closest_many(points, polygon, ea, eb, dist, closest, normal, inside):  # pr
 
 def candidate_pairs(centres: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
     """Ordered pairs (i, k), i != k, whose centres lie within `reach`, sorted by i then k."""
+    from scipy.spatial import cKDTree  # imported here: most episodes never need it (~0.3 s)
+
     if len(centres) < 2:
         return np.empty(0, dtype=np.intp), np.empty(0, dtype=np.intp)
     pairs = cKDTree(centres).query_pairs(reach, output_type="ndarray")

@@ -21,7 +21,6 @@ from typing import Any, Literal
 
 import numpy as np
 import shapely
-from scipy.optimize import linear_sum_assignment
 
 from coord.errors import CoordError
 from coord.sim.disturbances import Disturbances, Event, event_problems, random_schedule
@@ -133,6 +132,8 @@ class RoomReconfig(Common):
 def nearest_targets(sizes, start: np.ndarray, targets: np.ndarray) -> np.ndarray:
     """`targets` permuted within each group of pieces of identical (width, height) so that the
     total distance from the start positions to the target positions is least."""
+    from scipy.optimize import linear_sum_assignment  # here: importing scipy.optimize takes ~0.5 s
+
     groups: dict[tuple[float, float], list[int]] = {}
     for i, size in enumerate(sizes):
         groups.setdefault((float(size[0]), float(size[1])), []).append(i)
