@@ -286,12 +286,16 @@ def _cmd_bench(a: argparse.Namespace) -> int:
     for m in methods:
         base.config_class(m)
     overrides = config.parse_assignments(a.set)
-    for m in methods:  # unknown keys and bad values: clear errors before anything runs
-        make_controller(m, overrides, source="--set")
-    cases = bench.select_cases(a.case)
     if a.blocks and overrides:
         raise CoordError("--blocks times fixed variants; --set applies to --method only",
                          field="--set")
+    for m in methods:  # unknown keys and bad values: clear errors before anything runs
+        try:
+            make_controller(m, overrides, source="--set")
+        except CoordError as err:
+            raise CoordError(f"{err.problem} (for --method {m})", field=err.field,
+                             file=err.file) from None
+    cases = bench.select_cases(a.case)
     if a.blocks:
         from coord.harness import block_costs
 

@@ -217,7 +217,7 @@ class Settings:
         """Named profile: ``default`` (1e-6, polish), ``realtime`` (1e-3, 1000 iterations,
         polish, no warm start), ``high_accuracy`` (1e-9, 20000 iterations, polish), ``lean``
         (``default`` without clarabel's iterative refinement: its KKT solves cost about a
-        third less, the iterates differ by rounding).
+        third less; on VPFM-QP's problems the same iteration counts, x within about 5e-5).
 
         ``realtime`` relies on the polish for accuracy: on the VPFM-QP problems OSQP at 1e-3
         with polish is both faster and more accurate (99th percentile 1e-7) than at 1e-4

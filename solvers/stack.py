@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from solvers.base import QP, SOC, Solution
+from solvers.base import QP, SOC, Solution, SolverInputError
 
 
 @dataclass(frozen=True)
@@ -28,6 +28,13 @@ class SharedCones:
 
     rows: tuple[tuple[int, ...], ...]
     bounds: np.ndarray
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "rows", tuple(tuple(int(j) for j in r) for r in self.rows))
+        shape = np.shape(self.bounds)
+        if len(shape) != 2 or shape[1] != len(self.rows):
+            raise SolverInputError(f"SharedCones: bounds must be (N, {len(self.rows)}) for "
+                                   f"{len(self.rows)} cone(s), got shape {shape}")
 
     def __len__(self) -> int:
         return self.bounds.shape[0]
@@ -46,6 +53,11 @@ class Stack:
     l: np.ndarray | None = None
     u: np.ndarray | None = None
     cones: list[tuple[SOC, ...]] | SharedCones | None = None
+
+    def __post_init__(self) -> None:
+        if self.cones is not None and len(self.cones) != len(self):
+            raise SolverInputError(f"Stack: {len(self.cones)} cone entries for {len(self)} "
+                                   "problems")
 
     def __len__(self) -> int:
         return self.P.shape[0]

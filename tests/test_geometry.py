@@ -448,3 +448,19 @@ def test_near_pairs_holds_every_candidate_pair_and_nothing_beyond_reach() -> Non
     pairs = set(zip(*(a.tolist() for a in near_pairs(c, 1.0))))
     assert {(0, 1), (1, 0)} <= pairs and (0, 3) not in pairs and (3, 0) not in pairs
     assert len(near_pairs(np.zeros((1, 2)), 1.0)[0]) == 0
+
+
+def test_near_pairs_decides_pairs_at_the_reach_as_the_kd_tree_does() -> None:
+    """A pair whose centres lie at the reach within a few ulps: kept or dropped as by
+    `candidate_pairs` (a pair at exactly the sensing radius still senses the other)."""
+    rng = np.random.default_rng(7)
+    for _ in range(3000):
+        theta, reach = rng.uniform(0, 2 * np.pi), 2.0 * (1 + int(rng.integers(-4, 5)) * 1e-16)
+        c = rng.uniform(0, 6, (int(rng.integers(2, 12)), 2))
+        c[1] = c[0] + 2.0 * np.array([np.cos(theta), np.sin(theta)])
+        i, k = near_pairs(c, reach)
+        want_i, want_k = candidate_pairs(c, reach)
+        assert np.array_equal(i, want_i) and np.array_equal(k, want_k)
+    theta = 4.518991109258015  # squared centre distance 4.000000000000001 in floating point
+    c = np.array([[0.0, 0.0], [2 * np.cos(theta), 2 * np.sin(theta)]])
+    assert len(candidate_pairs(c, 2.0)[0]) == len(near_pairs(c, 2.0)[0]) == 0

@@ -98,8 +98,8 @@ def test_restore_many_is_each_problems_product():
     x = rng.normal(size=(30, 4))
     general = rng.normal(size=(30, 4, 4))
     diagonal = np.broadcast_to(solvers.diagonal(np.array([1.0, 1.0, 1.0, 1e-3])), (30, 4, 4))
-    for T in (general, diagonal):
-        want = np.stack([T[i] @ x[i] for i in range(len(x))])
+    for T in (general, diagonal):  # the per-problem path the QP objects take
+        want = np.stack([solvers.transform.restore_x(T[i], x[i]) for i in range(len(x))])
         assert np.array_equal(restore_many(T, x), want)
     assert restore_many(None, x) is x
 
@@ -119,6 +119,9 @@ def test_lean_profile_leaves_out_refinement_only():
     assert a.ok.all() and b.ok.all()
     assert np.abs(a.x - b.x).max() < 1e-5
     assert make_controller("vpfm_qp", {"profile": "lean"}).cfg.profile == "lean"
+    for solver in ("osqp", "cvxpy-clarabel"):  # no iterative refinement to turn off there
+        with pytest.raises(CoordError, match="'lean' turns off Clarabel's iterative refinement"):
+            make_controller("vpfm_qp", {"profile": "lean", "solver": solver})
 
 
 def test_bench_set_reaches_the_timed_controller(capsys):
@@ -128,4 +131,16 @@ def test_bench_set_reaches_the_timed_controller(capsys):
                      "--set", "profile=lean", "--json"]) == 0
     assert cli.main(["bench", "--method", "vpfm", "--case", "antipodal_10", "--steps", "2",
                      "--set", "profile=lean"]) == 2
-    assert "--set" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "--set" in err and "(for --method vpfm)" in err
+    assert cli.main(["bench", "--blocks", "--case", "hexagons_19", "--steps", "2",
+                     "--set", "profile=lean"]) == 2
+    assert "--blocks times fixed variants" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("bounds, match", [(np.ones((1, 1)), "1 cone entries for 7 problems"),
+                                           (np.ones(7), r"bounds must be \(N, 1\)"),
+                                           (np.ones((7, 2)), r"bounds must be \(N, 1\)")])
+def test_stack_refuses_cone_bounds_of_the_wrong_shape(bounds, match):
+    with pytest.raises(solvers.SolverInputError, match=match):
+        Stack(np.stack([np.eye(3)] * 7), np.zeros((7, 3)), cones=SharedCones(((0, 1),), bounds))

@@ -54,34 +54,12 @@ def time_case(case: Case, method: str = "vpfm", steps: int = 300, seed: int = 0,
     rng = np.random.default_rng(seed)
     world = scenarios.build(sc, rng)
     ctrl = make_controller(method, overrides)
-    ctrl.reset(world, rng)
-    ctrl.command(world, 0.0)  # loads compiled kernels
-    times = np.empty(steps)
-    solves: list[float] = []  # per robot solve times of controllers that report them
-    world.dt = sc.dt
-    guard = None  # with obstacles the episode's collision rule ends the timing (an overlapping
-    if world.n_obstacles:  # state is no state to time a controller on)
-        guard = CollisionWorld(world.polygons, walls=world.walls or None,
-                               user_radius=world.user.radius if world.user else None)
-    python: list[float] = []  # per robot time of the work around the solve, where reported
-    for k in range(steps):
-        for proc in world.processes:  # the user's walk, moving attractors (untimed)
-            proc.before_command(world, k * sc.dt)
-        t0 = time.perf_counter()
-        cmd = ctrl.command(world, k * sc.dt)
-        times[k] = time.perf_counter() - t0
-        solves += [c["solve_s"] for c in cmd.info.solver_calls if "solve_s" in c]
-        python += [c["python_s"] for c in cmd.info.solver_calls if "python_s" in c]
-        world.step(cmd.velocities, sc.dt)
-        for proc in world.processes:
-            proc.after_step(world, (k + 1) * sc.dt)
-        if guard is not None:
-            guard.set_poses(world.poses, world.user.position if world.user else None)
-            if guard.any_collision():
-                times = times[:k + 1]
-                break
-    workers = int(getattr(ctrl, "workers", 1))  # solver processes (CBF-MPC's pool)
-    release(ctrl)
+    try:
+        ctrl.reset(world, rng)
+        times, solves, python = _closed_loop(ctrl, world, sc.dt, steps)
+        workers = int(getattr(ctrl, "workers", 1))  # solver processes (CBF-MPC's pool)
+    finally:
+        release(ctrl)
     row = {"case": case.name, "method": method, "n_robots": world.n, "steps": len(times),
            "tpi_median_s": float(np.median(times)), "tpi_mean_s": float(times.mean()),
            "tpi_p95_s": float(np.percentile(times, 95))}
@@ -97,6 +75,37 @@ def time_case(case: Case, method: str = "vpfm", steps: int = 300, seed: int = 0,
         lo, hi = PAPER_CODE_TPI[case.name]
         row["speedup_vs_paper_code"] = [lo / row["tpi_median_s"], hi / row["tpi_median_s"]]
     return row
+
+
+def _closed_loop(ctrl: Any, world: Any, dt: float, steps: int
+                 ) -> tuple[np.ndarray, list[float], list[float]]:
+    """Controller seconds per step, per robot solve seconds and per robot seconds of the work
+    around the solves (where reported) over `steps` steps (after one warm-up call)."""
+    ctrl.command(world, 0.0)  # loads compiled kernels
+    times = np.empty(steps)
+    solves: list[float] = []
+    world.dt = dt
+    guard = None  # with obstacles the episode's collision rule ends the timing (an overlapping
+    if world.n_obstacles:  # state is no state to time a controller on)
+        guard = CollisionWorld(world.polygons, walls=world.walls or None,
+                               user_radius=world.user.radius if world.user else None)
+    python: list[float] = []
+    for k in range(steps):
+        for proc in world.processes:  # the user's walk, moving attractors (untimed)
+            proc.before_command(world, k * dt)
+        t0 = time.perf_counter()
+        cmd = ctrl.command(world, k * dt)
+        times[k] = time.perf_counter() - t0
+        solves += [c["solve_s"] for c in cmd.info.solver_calls if "solve_s" in c]
+        python += [c["python_s"] for c in cmd.info.solver_calls if "python_s" in c]
+        world.step(cmd.velocities, dt)
+        for proc in world.processes:
+            proc.after_step(world, (k + 1) * dt)
+        if guard is not None:
+            guard.set_poses(world.poses, world.user.position if world.user else None)
+            if guard.any_collision():
+                return times[:k + 1], solves, python
+    return times, solves, python
 
 
 def select_cases(names: list[str] | None) -> tuple[Case, ...]:

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from coord.controllers import make_controller
+from coord.controllers.base import release
 from coord.sim import scenarios
 
 SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "antipodal.toml"
@@ -45,33 +46,39 @@ def record(steps: int = 60, stride: int = 6, seed: int = 0, radius: float = 0.9,
     rng = np.random.default_rng(seed)
     world = scenarios.build(sc, rng)
     ctrl = make_controller("cbf_mpc", opts or {})
-    ctrl.reset(world, rng)
     world.dt = sc.dt
     rows: list[dict[str, Any]] = []
-    for k in range(steps):
-        if k % stride == 0:
-            ctrl.record_args = []
-        cmd = ctrl.command(world, k * sc.dt)
-        if k % stride == 0:
-            for (i, args), call in zip(ctrl.record_args, cmd.info.solver_calls):
-                rows.append({"robot": i, "step": k, "args": args,
-                             "phase": "dense" if call["slots"] >= DENSE_SLOTS else "sparse"})
-            ctrl.record_args = None
-        world.step(cmd.velocities, sc.dt)
+    try:
+        ctrl.reset(world, rng)
+        for k in range(steps):
+            if k % stride == 0:
+                ctrl.record_args = []
+            cmd = ctrl.command(world, k * sc.dt)
+            if k % stride == 0:
+                for (i, args), call in zip(ctrl.record_args, cmd.info.solver_calls):
+                    rows.append({"robot": i, "step": k, "args": args,
+                                 "phase": "dense" if call["slots"] >= DENSE_SLOTS else "sparse"})
+                ctrl.record_args = None
+            world.step(cmd.velocities, sc.dt)
+    finally:
+        release(ctrl)
     return scenarios.build(sc, np.random.default_rng(seed)), rows
 
 
 def _solve_all(name: str, backend: str, options: dict[str, Any], world: Any,
                problems: list[dict[str, Any]]) -> tuple[float, list[Any]]:
     ctrl = make_controller("cbf_mpc", {"nlp_solver": backend, "solver_options": options})
-    ctrl.reset(world, np.random.default_rng(0))
-    # the build time of the episode's NLPs (one per shape), whoever built them first
-    build_s = sum(p.build_s for p in {id(p): p for p in ctrl.problems}.values())
     outs = []
-    for rec in problems:
-        prob = ctrl.problems[rec["robot"]]
-        out = prob.backend.solve(prob.solvers["cold"], dict(rec["args"]), prob)
-        outs.append((out, prob.u_idx[0]))
+    try:
+        ctrl.reset(world, np.random.default_rng(0))
+        # the build time of the episode's NLPs (one per shape), whoever built them first
+        build_s = sum(p.build_s for p in {id(p): p for p in ctrl.problems}.values())
+        for rec in problems:
+            prob = ctrl.problems[rec["robot"]]
+            out = prob.backend.solve(prob.solvers["cold"], dict(rec["args"]), prob)
+            outs.append((out, prob.u_idx[0]))
+    finally:
+        release(ctrl)
     return build_s, outs
 
 

@@ -1,8 +1,8 @@
 """Neighbour candidates for sensing: ordered pairs of reference points within a reach.
 
-`near_pairs` holds every pair of `coord.sim.geometry.candidate_pairs` (a KD-tree), found by a
-sweep along x with no tree to build, and may add pairs up to a relative 1e-9 beyond the reach:
-for culling where such pairs are dropped later anyway (`coord.sim.proximity.sense`).
+`near_pairs` gives exactly the pairs of `coord.sim.geometry.candidate_pairs` (a KD-tree), found
+by a sweep along x with no tree to build: the same test as scipy's KD-tree, the squared distance
+against the squared reach, so a pair at the reach within rounding is kept or dropped alike.
 """
 
 from __future__ import annotations
@@ -12,12 +12,12 @@ import numpy as np
 
 
 def near_pairs(centres: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
-    """Ordered pairs (i, k), i != k, sorted by i then k: every pair of `candidate_pairs`, and
-    possibly pairs up to a relative 1e-9 beyond `reach`."""
+    """Ordered pairs (i, k), i != k, sorted by i then k, whose centres lie within `reach`: the
+    pairs of `candidate_pairs`."""
     if len(centres) < 2:
         return np.empty(0, dtype=np.intp), np.empty(0, dtype=np.intp)
     c = np.ascontiguousarray(centres, dtype=np.float64)
-    return _near_pairs(c, float(reach) * (1.0 + 1e-9))
+    return _near_pairs(c, float(reach))
 
 
 @numba.njit(cache=True, nogil=True)
@@ -53,7 +53,7 @@ def _sweep(c, order, reach, at, k_out):  # pragma: no cover
         for b in range(a + 1, n):
             j = order[b]
             dx = c[j, 0] - c[i, 0]
-            if dx > reach:
+            if dx * dx > r2:  # every later j is farther along x
                 break
             dy = c[j, 1] - c[i, 1]
             if dx * dx + dy * dy <= r2:

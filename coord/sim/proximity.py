@@ -48,7 +48,7 @@ def sense(world: World) -> Proximity:
     then obstacles (walls, then the user)."""
     pts = world.control_world()
     reach = float(world.sensing_radius.max() + 2 * world.shapes.circumradius.max())
-    pi, pk = near_pairs(world.poses[:, :2], reach)  # a pair beyond reach senses nothing
+    pi, pk = near_pairs(world.poses[:, :2], reach)
     ea, eb = world.shapes.world_edges(world.poses)
     rows = _rows(pts, world.control_start, pi, pk, ea, eb, world.sensing_radius)
     if world.n_obstacles:

@@ -70,6 +70,8 @@ class VPFMQPConfig(VPFMConfig):
         if self.solver not in solvers.available():
             yield "solver", (f"unknown back-end {self.solver!r} "
                              f"(available: {', '.join(solvers.available())})")
+        if self.profile == "lean" and self.solver != "clarabel":
+            yield "profile", f"'lean' turns off Clarabel's iterative refinement; {self.solver} has none"
         if self.cone == "soc" and self.solver not in CONE_BACKENDS:
             yield "cone", f"{self.solver} has no cones (use cone = 'kgon' or 'auto')"
         if self.solver == "lstsq" and self.constraints:
