@@ -144,3 +144,30 @@ def test_bench_set_reaches_the_timed_controller(capsys):
 def test_stack_refuses_cone_bounds_of_the_wrong_shape(bounds, match):
     with pytest.raises(solvers.SolverInputError, match=match):
         Stack(np.stack([np.eye(3)] * 7), np.zeros((7, 3)), cones=SharedCones(((0, 1),), bounds))
+
+
+@pytest.mark.parametrize("cone", ["soc", "kgon"])
+def test_a_robot_whose_solve_fails_stops_and_is_counted(cone):
+    """VPFM-QP's fallback: the failed robot is commanded to rest with slack 0 and counted;
+    the others get the commands of the unbroken step."""
+    sc = scenarios.load(SCENARIOS / "antipodal.toml", {"radius": 0.9})
+    world = scenarios.build(sc, np.random.default_rng(0))
+    world.dt = sc.dt
+    ctrl = make_controller("vpfm_qp", {"cone": cone})
+    ctrl.reset(world, np.random.default_rng(0))
+    want = ctrl.command(world, 0.0)
+    inner = ctrl.solver.solve_stack_result
+
+    def failing_robot_3(stack):
+        res = inner(stack)
+        res.ok[3], res.x[3], res.status[3] = False, np.nan, "MAX_ITER"
+        return res
+
+    ctrl.solver.solve_stack_result = failing_robot_3
+    got = ctrl.command(world, 0.0)
+    assert got.info.fallbacks == 1 and want.info.fallbacks == 0
+    assert np.array_equal(got.velocities[3], np.zeros(3)) and np.abs(want.velocities[3]).max() > 0
+    assert got.info.solver_calls[3]["status"] == "MAX_ITER"
+    assert got.info.solver_calls[3]["slack"] == 0.0
+    others = np.arange(world.n) != 3
+    assert np.array_equal(got.velocities[others], want.velocities[others])
