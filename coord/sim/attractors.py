@@ -119,16 +119,17 @@ class DynamicAttractors(Process):
         goals = np.array(goals, float)
         speed = float(np.hypot(*v))
         d = goals - u
-        dist = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-12)
-        gam = gamma_buffer(dist - radius, cfg.user_buffer, cfg.beta)
+        dist, gam = self._gamma(d, radius)
         if speed < cfg.min_speed:
             park = np.ones(len(goals), bool)
             cos = np.zeros(len(goals))
         else:
             cos = (d @ v) / (dist * speed)
-            park = (gam > cfg.regroup_gamma) | (cos < cfg.behind_cos)
+            park = self._released(gam, cos)
             if cfg.regroup_when == "piece":
-                park &= self._released(np.asarray(pieces, float)[:, :2] - u, v, speed, radius)
+                dp = np.asarray(pieces, float)[:, :2] - u
+                dist_p, gam_p = self._gamma(dp, radius)
+                park &= self._released(gam_p, (dp @ v) / (dist_p * speed))
         vhat = v / max(speed, 1e-12)
         cross = vhat[0] * d[:, 1] - vhat[1] * d[:, 0]  # signed sideways offset of the goal
         gap = np.abs(cross) - (self.half_side + radius + cfg.margin)
@@ -157,13 +158,15 @@ class DynamicAttractors(Process):
         self.state = np.where(park, State.PARKED, np.where(avoid, State.AVOIDING, State.HOLDING))
         return goals
 
-    def _released(self, d: np.ndarray, v: np.ndarray, speed: float,
-                  radius: float) -> np.ndarray:
-        """(N,) release(x) for the offsets d = x - u (N, 2): far (Gamma_u (9)) or behind."""
-        cfg = self.cfg
+    def _gamma(self, d: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+        """(N,) distances and Gamma_u (9) of the offsets d = x - u (N, 2) from the user."""
         dist = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-12)
-        gam = gamma_buffer(dist - radius, cfg.user_buffer, cfg.beta)
-        return (gam > cfg.regroup_gamma) | ((d @ v) / (dist * speed) < cfg.behind_cos)
+        return dist, gamma_buffer(dist - radius, self.cfg.user_buffer, self.cfg.beta)
+
+    def _released(self, gam: np.ndarray, cos: np.ndarray) -> np.ndarray:
+        """(N,) release(x): far (Gamma_u above `regroup_gamma`) or behind the user (cos of
+        v vs x - u below `behind_cos`)."""
+        return (gam > self.cfg.regroup_gamma) | (cos < self.cfg.behind_cos)
 
     def _reach(self, goals: np.ndarray, direction: np.ndarray,
                workspace: tuple[float, float, float, float]) -> np.ndarray:
