@@ -14,6 +14,7 @@ from typing import Any
 from coord.errors import CoordError
 
 DEFAULT_DB = "results/results.db"
+KEEP_WARM_S = 300.0  # how long a warm Ray worker waits for the next sweep (`ray_pool`)
 
 
 def _seed(text: str) -> int:
@@ -55,6 +56,10 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--executor", choices=("serial", "process", "ray"),
                    help="where episodes run (default: serial, or process with --jobs > 1)")
     s.add_argument("--address", help="Ray cluster address (default: start a local Ray)")
+    s.add_argument("--keep-warm", type=float, metavar="SECONDS",
+                   help="with --address: run on Ray workers kept warm between sweeps, each "
+                   f"ending once idle this long (default {KEEP_WARM_S:g}; 0: new workers "
+                   "per sweep)")
     s.add_argument("--episode-timeout", type=float, default=7200.0, metavar="SECONDS",
                    help="an episode running longer is stored as a timeout (default 7200)")
     s.add_argument("--retry-failed", action="store_true",
@@ -214,8 +219,15 @@ def _cmd_sweep(a: argparse.Namespace) -> int:
     name = a.executor or ("process" if a.jobs > 1 else "serial")
     if a.address and name != "ray":
         raise CoordError("only the ray executor takes an address", field="--address")
+    if a.keep_warm is not None and not a.address:
+        raise CoordError("only the ray executor with --address keeps workers warm",
+                         field="--keep-warm")
+    keep_warm = KEEP_WARM_S if a.keep_warm is None else a.keep_warm
+    if not (math.isfinite(keep_warm) and keep_warm >= 0):
+        raise CoordError(f"must be a number of seconds >= 0, got {keep_warm}",
+                         field="--keep-warm")
     executor = executors.make_executor(name, jobs=a.jobs, timeout=a.episode_timeout,
-                                       address=a.address)
+                                       address=a.address, keep_warm=keep_warm)
     with executors.session(executor):  # Ray starts while the rest is imported and resolved
         from coord.harness.store import ResultStore
         from coord.harness.sweep import load_experiment, sweep

@@ -7,11 +7,12 @@ included): the quick start's Table II experiment with --runs 20 (40 VPFM episode
 same grid with t_max = dt (40 one-step episodes, nearly no work: what an executor costs per
 episode). Per-episode overhead = (T(40 one-step) - T(4 one-step)) / 36; start-up =
 T(4 one-step) - 4 x that. Executors: serial, process (2 workers), ray (a local Ray started and
-stopped by each sweep, 2 CPUs) and ray-cluster (`--address` of a Ray head with 2 CPUs that
-this script starts once, outside the timings, without BLAS thread variables in its
-environment, and stops at the end; one untimed sweep first, as Ray prestarts workers for the
-first driver only; in this script's session, as Linux's autogroup scheduler gives a session of
-its own a CPU share of its own on a loaded machine). Repeats alternate the executors.
+stopped by each sweep, 2 CPUs), ray-cluster (`--address` of a Ray head with 2 CPUs that this
+script starts once, outside the timings, without BLAS thread variables in its environment, and
+stops at the end; one untimed sweep first, which starts the warm workers the timed sweeps find;
+in this script's session, as Linux's autogroup scheduler gives a session of its own a CPU share
+of its own on a loaded machine) and ray-cluster-cold (the same head, `--keep-warm 0`: new
+workers in every sweep). Repeats alternate the executors.
 """
 
 from __future__ import annotations
@@ -35,12 +36,15 @@ EXECUTORS = {"serial": [], "process": ["--executor", "process", "--jobs", "2"],
              "ray": ["--executor", "ray", "--jobs", "2"]}
 TARGET = 0.20  # Ray's throughput may fall short of the process pool's by at most this
 NOTE = """\
-# Why: the process pool forks workers that already hold coord and numba's loaded kernels. A Ray
-# worker is a new process of a new Ray job in every sweep: it starts, imports Ray and coord and
-# loads numba's caches before its first episode (overlapped with the driver's own imports,
-# resolution and warm-up). A local Ray also starts and stops its own GCS, raylet, dashboard and
-# agent processes in every sweep. Both are fixed costs per sweep, not per episode: they weigh on
-# this 40-episode (~5 s) sweep and vanish on long ones.""".splitlines()
+# Why: the process pool forks workers that already hold coord and numba's loaded kernels. Against
+# a running cluster, a sweep runs on warm workers (`--keep-warm`, default 300 s): Ray actors that
+# an earlier sweep of the same code started, with coord and numba's kernels loaded; the driver
+# only connects. With `--keep-warm 0`, and with a local Ray, a Ray worker is a new process of a
+# new Ray job in every sweep: it starts, imports Ray and coord and loads numba's caches before
+# its first episode (overlapped with the driver's own imports, resolution and warm-up). A local
+# Ray also starts and stops its own GCS, raylet and agent processes in every sweep. These are
+# fixed costs per sweep, not per episode: they weigh on this 40-episode (~5 s) sweep and vanish
+# on long ones.""".splitlines()
 
 
 def one_step_experiment(tmp: Path) -> Path:
@@ -146,6 +150,7 @@ def main() -> None:
             if not a.no_cluster:
                 head, address = start_head(tmp)
                 cases["ray-cluster"] = ["--executor", "ray", "--address", address]
+                cases["ray-cluster-cold"] = [*cases["ray-cluster"], "--keep-warm", "0"]
             for rep in range(a.repeat):
                 for name, extra in cases.items():
                     t_real = timed(QUICK, 20, extra, tmp)

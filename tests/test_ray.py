@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
+from ray_head import running_head, session_members
 from test_sweep import raw_count, rows, untimed, write_experiment
 
 from coord import cli
@@ -107,7 +108,9 @@ def test_killed_ray_sweep_resumes_with_every_episode_once(tmp_path: Path, capsys
 
 
 @pytest.mark.slow
-def test_two_node_cluster_with_a_node_removed_mid_sweep(tmp_path: Path, capsys) -> None:
+@pytest.mark.parametrize("warm", [False, True], ids=["tasks", "warm-workers"])
+def test_two_node_cluster_with_a_node_removed_mid_sweep(tmp_path: Path, capsys,
+                                                        warm: bool) -> None:
     from ray.cluster_utils import Cluster
 
     from coord.harness.executors_ray import ENV as RAY_ENV
@@ -118,20 +121,23 @@ def test_two_node_cluster_with_a_node_removed_mid_sweep(tmp_path: Path, capsys) 
     cluster = Cluster(initialize_head=True, head_node_args={
         "num_cpus": 1, "temp_dir": temp, "include_dashboard": False})
     worker = cluster.add_node(num_cpus=1)
-    ray.init(address=cluster.address, runtime_env={"env_vars": RAY_ENV}, log_to_driver=False)
+    if not warm:  # the sweep runs Ray tasks on this connection
+        ray.init(address=cluster.address, runtime_env={"env_vars": RAY_ENV},
+                 log_to_driver=False)
+    joins = ["--address", cluster.address] if warm else []  # warm workers on each node
     try:
         runs = 16
         exp = write_experiment(tmp_path, runs=runs, t_max="[8.0]")
         db = tmp_path / "r.db"
         result: dict = {}
         thread = threading.Thread(target=lambda: result.setdefault("rc", cli.main(
-            ["sweep", exp, "--db", str(db), "--no-table", "--executor", "ray"])))
+            ["sweep", exp, "--db", str(db), "--no-table", "--executor", "ray", *joins])))
         thread.start()
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and stored(db) < 3:  # not while the schema is made
             time.sleep(0.2)
         assert stored(db) < runs, "the sweep ended before the node was removed"
-        cluster.remove_node(worker)  # its running task is retried on the head
+        cluster.remove_node(worker)  # its running episode is run again on the head
         thread.join(timeout=300)
         assert result.get("rc") == 0
         assert raw_count(db) == (runs, runs)
@@ -153,21 +159,6 @@ def stored(db: Path) -> int:
             return conn.execute("SELECT COUNT(*) FROM episodes").fetchone()[0]
     except sqlite3.OperationalError:
         return 0
-
-
-def session_members(sid: int) -> list[int]:
-    """Live processes of the session `sid` (Ray's workers have process groups of their own)."""
-    found = []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[3]) == sid and fields[0] != "Z":  # session id; not a zombie
-            found.append(int(entry.name))
-    return found
 
 
 def wait_for_rows(db: Path, proc: subprocess.Popen, n: int, timeout: float = 120) -> None:
@@ -205,41 +196,10 @@ def test_sigterm_ends_a_ray_sweep_like_ctrl_c_and_stops_its_local_ray(tmp_path: 
 
 
 @pytest.fixture
-def ray_head(tmp_path: Path):
-    """A Ray head started apart (`ray start --head --block`) with 2 BLAS threads in its
-    environment, as a researcher's cluster might be; its address."""
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    temp = tempfile.mkdtemp(prefix="rayh", dir="/tmp")  # Ray's socket paths must be short
-    env = {**os.environ, "OPENBLAS_NUM_THREADS": "2", "OMP_NUM_THREADS": "2"}
-    head = subprocess.Popen([str(Path(sys.executable).with_name("ray")), "start", "--head",
-                             "--block", "--num-cpus", "2", "--port", str(port),
-                             "--include-dashboard=false", "--disable-usage-stats",
-                             "--temp-dir", temp], env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
-    try:
-        assert head.stdout is not None
-        for line in head.stdout:
-            if "--block" in line:
-                break
-        assert head.poll() is None, "ray start failed"
-        threading.Thread(target=head.stdout.read, daemon=True).start()
-        yield f"127.0.0.1:{port}"
-    finally:
-        head.terminate()  # `ray start --block` dies, and its processes with it
-        try:
-            head.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            head.kill()
-        deadline = time.monotonic() + 20
-        while session_members(head.pid) and time.monotonic() < deadline:
-            time.sleep(0.2)
-        if session_members(head.pid):
-            os.killpg(head.pid, signal.SIGKILL)
-        shutil.rmtree(temp, ignore_errors=True)
+def ray_head():
+    """A Ray head started apart with 2 BLAS threads in its environment; its address."""
+    with running_head(env={"OPENBLAS_NUM_THREADS": "2", "OMP_NUM_THREADS": "2"}) as address:
+        yield address
 
 
 PROBE = """

@@ -139,7 +139,8 @@ def test_a_cluster_is_joined_at_once_and_left_without_stopping_it(tmp_path: Path
     assert fake_ray.monitor_stops == 0  # the cluster's monitor is not ours
     exp = write_experiment(tmp_path, runs=1, t_max="[0.2]")
     assert cli.main(["sweep", exp, "--db", str(tmp_path / "r.db"), "--no-table",
-                     "--executor", "ray", "--address", "10.0.0.1:6379"]) == 0
+                     "--executor", "ray", "--address", "10.0.0.1:6379", "--keep-warm",
+                     "0"]) == 0  # Ray tasks (the stand-in has no actors)
     assert len(fake_ray.inits) == 2
 
 

@@ -294,12 +294,13 @@ def names() -> list[str]:
 
 
 def make_executor(name: str, *, jobs: int = 1, timeout: float | None = DEFAULT_TIMEOUT_S,
-                  address: str | None = None) -> Executor:
-    """An executor by name (`--executor`)."""
+                  address: str | None = None, keep_warm: float = 0.0) -> Executor:
+    """An executor by name (`--executor`); `keep_warm`: Ray's warm workers (`ray_pool`)."""
     if name not in _EXECUTORS:
         raise CoordError(f"unknown executor {name!r} (known: {', '.join(names())})",
                          field="--executor")
-    return _EXECUTORS[name](workers=jobs, timeout=timeout, address=address)
+    return _EXECUTORS[name](workers=jobs, timeout=timeout, address=address,
+                            keep_warm=keep_warm)
 
 
 def _ray(**kwargs: Any) -> Executor:

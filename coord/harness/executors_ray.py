@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any
 
 from coord.errors import CoordError
 from coord.harness.executors import FAILED, GRACE_S, TIMEOUT, failure
+from coord.harness.ray_pool import WarmPool
 from coord.harness.ray_worker import ENV, episode, prime
 
 if TYPE_CHECKING:
@@ -65,8 +66,9 @@ class RayExecutor:
     warm_in_process = True  # the driver has Ray's threads: warm up without forking
 
     def __init__(self, address: str | None = None, timeout: float | None = None,
-                 workers: int | None = None, **_: Any) -> None:
+                 workers: int | None = None, keep_warm: float = 0.0, **_: Any) -> None:
         self.address, self.timeout = address, timeout
+        self.keep_warm = keep_warm if address is not None else 0.0
         self.num_cpus = workers if address is None and workers and workers > 1 else None
         self._thread: threading.Thread | None = None
         self._go = threading.Event()      # start Ray (set by `prepare`, or at once)
@@ -76,6 +78,7 @@ class RayExecutor:
         self._error: BaseException | None = None
         self._owned = False   # this executor called ray.init (and must call ray.shutdown)
         self._primes: list[Any] = []
+        self._pool: WarmPool | None = None
         self.ray: Any = None
 
     # -- the session -------------------------------------------------------------------------
@@ -110,9 +113,13 @@ class RayExecutor:
             if not ray.is_initialized():
                 self._init(ray)
                 self._owned = True
-            cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
-            remote = ray.remote(num_cpus=1, max_retries=MAX_RETRIES)(prime)
-            self._primes = [remote.remote() for _ in range(cpus)]
+            if self.keep_warm > 0:
+                self._pool = WarmPool(ray, self.timeout, self.keep_warm)
+                self._pool.open()
+            else:
+                cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
+                remote = ray.remote(num_cpus=1, max_retries=MAX_RETRIES)(prime)
+                self._primes = [remote.remote() for _ in range(cpus)]
         except BaseException as exc:  # noqa: BLE001 - handed to the main thread in `_join`
             self._error = exc
         finally:
@@ -155,6 +162,9 @@ class RayExecutor:
             self._go.set()
         self._ready.wait()
         ray, owned = self.ray, self._owned
+        if self._pool is not None:
+            self._pool.release()
+            self._pool = None
         if owned and ray is not None and ray.is_initialized():
             if self.address is None:
                 _stop_monitor_first(ray)
@@ -180,6 +190,9 @@ class RayExecutor:
                 self.close()
 
     def _run(self, ray: Any, tasks: Iterable[Task]) -> Iterator[tuple[Task, dict[str, Any]]]:
+        if self._pool is not None:
+            yield from self._pool.run(tasks)
+            return
         remote = ray.remote(num_cpus=1, max_retries=MAX_RETRIES)(episode)
         hard = None if self.timeout is None else self.timeout + GRACE_S
         running: dict[Any, tuple[Task, float]] = {}  # one per CPU: started about now

@@ -26,10 +26,10 @@ from pathlib import Path
 from typing import Any
 
 from coord.errors import CoordError
-from coord.presets import PRESET_KEY
 from coord.harness.episodes import Job, Resolver, Task
 from coord.harness.store import TABLE, ResultStore, canonical_params, is_legacy, table_info
 from coord.harness.sweep import Experiment, jobs, load_experiment, run_seed
+from coord.presets import PRESET_KEY
 
 TIMING = ("tpi_s", "tpi_std_s")
 SOLVER_TIMING = ("build_s", "solve_median_s", "solve_p95_s", "solve_max_s")

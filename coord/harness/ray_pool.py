@@ -1,0 +1,194 @@
+"""Warm Ray workers on a cluster: episodes run on actors kept between sweeps.
+
+A new Ray job starts new worker processes (Ray, coord and numba's caches loaded: about 2 s
+here) before its first episode. With `--address` and `--keep-warm SECONDS` > 0, a sweep runs
+its episodes on `ray_worker.WarmWorker` actors instead: detached, named
+``coord-worker-<code fingerprint>-<node>-<id>`` in the namespace ``coord``, so the next sweep
+of the same code (any driver) finds them ready. For one code fingerprint there is one worker
+per CPU of each node, placed on that node; it reserves no Ray CPU (idle, it must not hold back
+other jobs; busy, Ray's scheduler does not see its CPU). One driver at a time holds each (a
+lease renewed by every call, given back at the end of the sweep, lapsing `ray_worker.LEASE_S` after a
+driver dies); a worker ends itself once idle for `--keep-warm` seconds. A driver claims the
+free workers, creates the missing ones, and polls for workers another driver gives back.
+
+One episode in flight per worker: the driver's deadline (the episode's timeout plus
+`GRACE_S`) measures the episode alone; a worker past it is killed and its episode recorded as a
+timeout. A worker lost mid-episode (its node gone) is dropped and its episode run again on
+another (`MAX_RETRIES`); the driver stores each result once.
+"""
+
+from __future__ import annotations
+
+import time
+import uuid
+from collections import Counter, deque
+from collections.abc import Iterable, Iterator
+from typing import TYPE_CHECKING, Any
+
+from coord.harness.executors import FAILED, GRACE_S, TIMEOUT, failure
+from coord.harness.ray_worker import WarmWorker, code_fingerprint
+
+if TYPE_CHECKING:
+    from coord.harness.episodes import Task
+
+NAMESPACE = "coord"
+MAX_RETRIES = 3  # runs of one episode on workers that died under it
+REFRESH_S = 1.0  # how often a driver short of workers looks for free or missing ones
+NODE_CHARS = 12  # of a node's id, in the names of the workers placed on it
+
+
+class WarmPool:
+    """The warm workers this driver holds on the cluster `ray` is connected to."""
+
+    def __init__(self, ray: Any, timeout: float | None, idle_s: float) -> None:
+        self.ray, self.timeout, self.idle_s = ray, timeout, idle_s
+        self.token = uuid.uuid4().hex
+        self.fingerprint = code_fingerprint()
+        self.prefix = f"coord-worker-{self.fingerprint}-"
+        # no CPU reserved: an idle warm worker must not hold back other work on the cluster;
+        # the pool keeps one worker per CPU of each node and runs one episode on each
+        self.actor = ray.remote(num_cpus=0, max_restarts=0, max_task_retries=0)(WarmWorker)
+        self.free: dict[str, Any] = {}                     # held by us, idle
+        self.asked: dict[Any, tuple[str, Any]] = {}       # claim or creation replies due
+        self.busy: dict[Any, tuple[str, Any, Task, float, int]] = {}
+        self.checked = -1e9
+
+    # -- workers ------------------------------------------------------------------------------
+    def open(self) -> None:
+        """Claim the free workers and create the missing ones (no waiting)."""
+        self._refresh()
+
+    def _held(self) -> set[str]:
+        return {*self.free, *(n for n, _ in self.asked.values()),
+                *(b[0] for b in self.busy.values())}
+
+    def _refresh(self) -> None:
+        self.checked = time.monotonic()
+        ray = self.ray
+        nodes = {n["NodeID"][:NODE_CHARS]: (n["NodeID"], int(n["Resources"].get("CPU", 0)))
+                 for n in ray.nodes() if n.get("Alive")}
+        held = self._held()
+        if len(held) >= sum(cpus for _, cpus in nodes.values()):
+            return
+        named = {a["name"] for a in ray.util.list_named_actors(all_namespaces=True)
+                 if a.get("namespace") == NAMESPACE and a["name"].startswith(self.prefix)}
+        for name in sorted(named - held):
+            try:
+                handle = ray.get_actor(name, namespace=NAMESPACE)
+            except ValueError:  # gone since it was listed
+                continue
+            self.asked[handle.claim.remote(self.token, self.idle_s)] = (name, handle)
+        on_node = Counter(name[len(self.prefix):][:NODE_CHARS] for name in named | held)
+        for node, (node_id, cpus) in nodes.items():
+            for _ in range(cpus - on_node[node]):
+                self._create(node, node_id)
+
+    def _create(self, node: str, node_id: str) -> None:
+        from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+        name = f"{self.prefix}{node}-{uuid.uuid4().hex[:8]}"
+        handle = self.actor.options(
+            name=name, namespace=NAMESPACE, lifetime="detached",
+            scheduling_strategy=NodeAffinitySchedulingStrategy(node_id, soft=False),
+        ).remote(self.token, self.fingerprint, self.idle_s)
+        self.asked[handle.claim.remote(self.token, self.idle_s)] = (name, handle)
+
+    def release(self) -> None:
+        """Give back every worker held (they stay warm for the next driver)."""
+        for ref in self.busy:
+            self.ray.cancel(ref)  # the episode is interrupted, the worker stays
+        for _, handle in self.asked.values():  # answered later: given back at once
+            handle.release.remote(self.token)
+        held = [*self.free.values(), *(b[1] for b in self.busy.values())]
+        refs = [handle.release.remote(self.token) for handle in held]
+        if refs:  # sent before the driver disconnects
+            self.ray.wait(refs, num_returns=len(refs), timeout=2.0)
+        self.free.clear()
+        self.asked.clear()
+        self.busy.clear()
+
+    # -- episodes -----------------------------------------------------------------------------
+    def run(self, tasks: Iterable[Task]) -> Iterator[tuple[Task, dict[str, Any]]]:
+        ray, source = self.ray, iter(tasks)
+        todo: deque[tuple[Task, int]] = deque()  # episodes to run again (tries so far)
+        exhausted = False
+        try:
+            while True:
+                if (time.monotonic() - self.checked > REFRESH_S
+                        and (todo or not exhausted)):
+                    self._refresh()
+                while self.free and (todo or not exhausted):
+                    item = todo.popleft() if todo else self._next(source)
+                    if item is None:
+                        exhausted = True
+                        break
+                    self._submit(*item)
+                if exhausted and not todo and not self.busy:
+                    return
+                waiting = [*self.busy, *self.asked]
+                if not waiting:
+                    time.sleep(REFRESH_S / 4)
+                    continue
+                now = time.monotonic()
+                nearest = min((b[3] for b in self.busy.values()), default=now + REFRESH_S)
+                ready, _ = ray.wait(waiting, num_returns=1,
+                                    timeout=min(max(0.05, nearest - now), REFRESH_S))
+                for ref in ready:
+                    if ref in self.asked:
+                        self._answered(ref)
+                    else:
+                        yield from self._finished(ref, todo)
+                yield from self._overdue()
+        except BaseException:
+            self.release()
+            raise
+
+    @staticmethod
+    def _next(source: Iterator[Task]) -> tuple[Task, int] | None:
+        task = next(source, None)
+        return None if task is None else (task, 0)
+
+    def _submit(self, task: Task, tries: int) -> None:
+        name, handle = self.free.popitem()
+        deadline = (float("inf") if self.timeout is None
+                    else time.monotonic() + self.timeout + GRACE_S)
+        ref = handle.episode.remote(self.token, task, self.timeout)
+        self.busy[ref] = (name, handle, task, deadline, tries)
+
+    def _answered(self, ref: Any) -> None:
+        name, handle = self.asked.pop(ref)
+        try:
+            if self.ray.get(ref):
+                self.free[name] = handle
+        except Exception:  # noqa: BLE001,S110 - a worker gone or never placed: not ours
+            pass
+
+    def _finished(self, ref: Any, todo: deque[tuple[Task, int]]
+                  ) -> Iterator[tuple[Task, dict[str, Any]]]:
+        ray = self.ray
+        name, handle, task, _, tries = self.busy.pop(ref)
+        try:
+            record = ray.get(ref)
+        except ray.exceptions.RayActorError as exc:  # the worker died under its episode
+            if tries + 1 < MAX_RETRIES:
+                todo.append((task, tries + 1))
+                return
+            record = failure(FAILED, f"Ray worker lost {MAX_RETRIES} times: "
+                             f"{type(exc).__name__}")
+        except Exception as exc:  # noqa: BLE001 - recorded as this episode's failure
+            record = failure(FAILED, f"Ray task failed: {type(exc).__name__}: "
+                             f"{str(exc).splitlines()[0] if str(exc) else ''}")
+        if record is None:  # our lease lapsed and another driver took the worker
+            todo.appendleft((task, tries))
+            return
+        self.free[name] = handle
+        yield task, record
+
+    def _overdue(self) -> Iterator[tuple[Task, dict[str, Any]]]:
+        now = time.monotonic()
+        for ref, (_, handle, task, deadline, _) in list(self.busy.items()):
+            if now > deadline:
+                del self.busy[ref]
+                self.ray.kill(handle, no_restart=True)
+                yield task, failure(TIMEOUT, f"episode exceeded the timeout of "
+                                    f"{self.timeout:g} s (Ray worker killed)")

@@ -1,0 +1,221 @@
+"""Warm Ray workers kept between sweeps on a cluster (`coord/harness/ray_pool.py`): reuse,
+records, leases, timeouts, lost workers, a killed driver, idle exit and the code fingerprint."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from ray_head import running_head
+from test_ray import stored
+from test_sweep import raw_count, rows, untimed, write_experiment
+
+from coord import cli
+from coord.harness import ray_pool
+from coord.harness.ray_worker import Lease, code_fingerprint
+
+ray = pytest.importorskip("ray")
+ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+
+
+@pytest.fixture(scope="module")
+def head():
+    if ray.is_initialized():
+        ray.shutdown()
+    with running_head(env={"OPENBLAS_NUM_THREADS": "2"}) as address:
+        yield address
+
+
+def workers(address: str) -> dict[str, int]:
+    """The cluster's warm workers of this code: name -> pid."""
+    ray.init(address=address, log_to_driver=False)
+    try:
+        names = [a["name"] for a in ray.util.list_named_actors(all_namespaces=True)
+                 if a.get("namespace") == ray_pool.NAMESPACE
+                 and a["name"].startswith(f"coord-worker-{code_fingerprint()}-")]
+        handles = [ray.get_actor(n, namespace=ray_pool.NAMESPACE) for n in names]
+        pids = ray.get([h.__ray_call__.remote(lambda self: os.getpid()) for h in handles])
+        return dict(zip(names, pids, strict=True))
+    finally:
+        ray.shutdown()
+
+
+def sweep(capsys, exp: str, db: Path, address: str, *extra: str) -> str:
+    rc = cli.main(["sweep", exp, "--db", str(db), "--no-table", "--executor", "ray",
+                   "--address", address, *extra])
+    _, err = capsys.readouterr()
+    assert rc == 0, err
+    return err
+
+
+def serial_records(capsys, exp: str, tmp_path: Path) -> list[dict]:
+    db = tmp_path / f"serial-{Path(exp).stem}.db"
+    assert cli.main(["sweep", exp, "--db", str(db), "--no-table"]) == 0
+    capsys.readouterr()
+    return [untimed(r) for r in rows(db)]
+
+
+def test_a_lease_is_one_drivers_until_it_lapses_or_is_given_back() -> None:
+    now = [0.0]
+    lease = Lease(clock=lambda: now[0])
+    assert lease.take("a", 10.0) and lease.take("a", 10.0)
+    assert not lease.take("b", 10.0)
+    now[0] = 9.9
+    assert not lease.take("b", 10.0)
+    now[0] = 10.0
+    assert lease.take("b", 10.0) and not lease.take("a", 10.0)
+    lease.give_back("a")  # not a's to give
+    assert not lease.take("a", 10.0)
+    lease.give_back("b")
+    assert lease.take("a", 10.0)
+
+
+def test_the_code_fingerprint_follows_every_file_of_the_code(tmp_path: Path) -> None:
+    import coord
+
+    src = Path(coord.__file__).parent
+    copy = tmp_path / "coord"
+    shutil.copytree(src, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    assert code_fingerprint(copy) == code_fingerprint(src) == code_fingerprint()
+    leaf = copy / "sim" / "loop.py"
+    leaf.write_text(leaf.read_text() + "\n# one more line\n")
+    assert code_fingerprint(copy) != code_fingerprint(src)
+
+
+def test_warm_workers_serve_the_next_sweep_with_the_serial_records(tmp_path: Path, capsys,
+                                                                   head: str) -> None:
+    first = write_experiment(tmp_path, name="warm1", runs=3, radius="[0.1, 0.2]")
+    second = write_experiment(tmp_path, name="warm2", runs=3, seed=12, radius="[0.1, 0.2]")
+    assert "6 episodes run" in sweep(capsys, first, tmp_path / "a.db", head)
+    pool = workers(head)
+    assert len(pool) == 2  # one per CPU of the head
+    assert "6 episodes run" in sweep(capsys, second, tmp_path / "b.db", head)
+    assert workers(head) == pool  # the same processes served the second sweep
+    assert [untimed(r) for r in rows(tmp_path / "a.db")] == serial_records(capsys, first,
+                                                                            tmp_path)
+    assert [untimed(r) for r in rows(tmp_path / "b.db")] == serial_records(capsys, second,
+                                                                            tmp_path)
+
+
+def test_two_drivers_share_the_warm_workers_without_growing_the_pool(tmp_path: Path, capsys,
+                                                                    head: str) -> None:
+    exps = [write_experiment(tmp_path, name=f"pair{i}", runs=6, seed=20 + i, t_max="[4.0]")
+            for i in range(2)]
+    procs = [subprocess.Popen([sys.executable, "-m", "coord.cli", "sweep", exp, "--db",
+                               str(tmp_path / f"pair{i}.db"), "--no-table", "--executor", "ray",
+                               "--address", head], env=ENV, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.PIPE, text=True)
+             for i, exp in enumerate(exps)]
+    for proc in procs:
+        _, err = proc.communicate(timeout=300)
+        assert proc.returncode == 0, err
+    assert len(workers(head)) == 2
+    for i, exp in enumerate(exps):
+        got = [untimed(r) for r in rows(tmp_path / f"pair{i}.db")]
+        assert got == serial_records(capsys, exp, tmp_path)
+
+
+def test_a_timeout_on_a_warm_worker_is_recorded_and_the_sweep_goes_on(tmp_path: Path, capsys,
+                                                                      head: str) -> None:
+    exp = write_experiment(tmp_path, name="slow", runs=2, radius="[0.9]", t_max="[120.0]")
+    db = tmp_path / "t.db"
+    rc = cli.main(["sweep", exp, "--db", str(db), "--no-table", "--executor", "ray",
+                   "--address", head, "--episode-timeout", "0.2"])
+    err = capsys.readouterr().err
+    assert rc == 1 and "2 failed or timed out" in err, err
+    assert [r["outcome"] for r in rows(db)] == ["timeout", "timeout"]
+    assert len(workers(head)) == 2  # the watchdog stopped the episodes, not the workers
+
+
+def test_a_worker_past_its_deadline_is_killed_and_replaced(tmp_path: Path, capsys, head: str,
+                                                           monkeypatch) -> None:
+    monkeypatch.setattr(ray_pool, "GRACE_S", -0.2)  # the driver's deadline: at submission
+    exp = write_experiment(tmp_path, name="hard", runs=2, radius="[0.9]", t_max="[120.0]")
+    db = tmp_path / "h.db"
+    before = workers(head)
+    rc = cli.main(["sweep", exp, "--db", str(db), "--no-table", "--executor", "ray",
+                   "--address", head, "--episode-timeout", "0.2"])
+    err = capsys.readouterr().err
+    assert rc == 1, err
+    assert [r["outcome"] for r in rows(db)] == ["timeout", "timeout"]
+    assert all("Ray worker killed" in r["error"] for r in rows(db))
+    monkeypatch.undo()
+    again = write_experiment(tmp_path, name="after", runs=2)
+    sweep(capsys, again, tmp_path / "after.db", head)  # replacements are created
+    after = workers(head)
+    assert len(after) == 2 and not set(after) & set(before)
+
+
+def test_a_worker_lost_mid_sweep_loses_no_episode(tmp_path: Path, capsys, head: str) -> None:
+    runs = 12
+    exp = write_experiment(tmp_path, name="lose", runs=runs, t_max="[6.0]")
+    db = tmp_path / "lose.db"
+    workers(head)  # warm workers exist before the sweep
+    proc = subprocess.Popen([sys.executable, "-m", "coord.cli", "sweep", exp, "--db", str(db),
+                             "--no-table", "--executor", "ray", "--address", head], env=ENV,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None and stored(db) < 2:
+            time.sleep(0.1)
+        assert proc.poll() is None and stored(db) < runs, "the sweep ended too soon"
+        victim = next(iter(workers(head).values()))
+        os.kill(victim, signal.SIGKILL)  # a worker process lost with its episode
+        _, err = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert raw_count(db) == (runs, runs)
+    assert [untimed(r) for r in rows(db)] == serial_records(capsys, exp, tmp_path)
+
+
+def test_a_killed_driver_then_a_rerun_store_every_episode_once(tmp_path: Path, capsys,
+                                                               head: str) -> None:
+    runs = 12
+    exp = write_experiment(tmp_path, name="killdriver", runs=runs, t_max="[6.0]")
+    db = tmp_path / "kill.db"
+    proc = subprocess.Popen([sys.executable, "-m", "coord.cli", "sweep", exp, "--db", str(db),
+                             "--no-table", "--executor", "ray", "--address", head], env=ENV,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None and stored(db) < 3:
+            time.sleep(0.05)
+        assert proc.poll() is None, "the sweep ended before it could be killed"
+        proc.send_signal(signal.SIGKILL)  # its leases lapse; its episodes in flight finish
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert 3 <= raw_count(db)[0] < runs
+    sweep(capsys, exp, db, head)
+    assert raw_count(db) == (runs, runs)
+    assert len(workers(head)) == 2
+
+
+def test_idle_warm_workers_end_themselves(tmp_path: Path, capsys, head: str) -> None:
+    exp = write_experiment(tmp_path, name="idle", runs=2)
+    sweep(capsys, exp, tmp_path / "idle.db", head, "--keep-warm", "1")
+    deadline = time.monotonic() + 30
+    while workers(head) and time.monotonic() < deadline:
+        time.sleep(0.5)
+    assert workers(head) == {}
+
+
+def test_keep_warm_needs_a_cluster_and_a_number_of_seconds(tmp_path: Path, capsys) -> None:
+    exp = write_experiment(tmp_path, runs=1)
+    for extra, field in ((["--executor", "ray", "--keep-warm", "10"], "--keep-warm"),
+                         (["--executor", "ray", "--address", "x:1", "--keep-warm", "-1"],
+                          "--keep-warm"),
+                         (["--executor", "ray", "--address", "x:1", "--keep-warm", "nan"],
+                          "--keep-warm")):
+        rc = cli.main(["sweep", exp, "--db", str(tmp_path / "k.db"), *extra])
+        err = capsys.readouterr().err
+        assert rc == 2 and field in err and "Traceback" not in err, err
