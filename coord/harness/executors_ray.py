@@ -62,7 +62,6 @@ class _NotMainThread(logging.Filter):
 class RayExecutor:
     """Episodes as Ray tasks on the cluster at `address` (None: a local Ray started here)."""
 
-    warm = True  # numba caches written by the driver before workers compile at once
     warm_in_process = True  # the driver has Ray's threads: warm up without forking
 
     def __init__(self, address: str | None = None, timeout: float | None = None,
@@ -80,6 +79,12 @@ class RayExecutor:
         self._primes: list[Any] = []
         self._pool: WarmPool | None = None
         self.ray: Any = None
+
+    @property
+    def warm(self) -> bool:
+        """Whether the driver writes numba's caches before workers compile at once: not when
+        every worker is a warm one, which has its kernels loaded already."""
+        return self._pool is None or self._pool.created > 0
 
     # -- the session -------------------------------------------------------------------------
     def start(self) -> None:

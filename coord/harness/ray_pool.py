@@ -52,6 +52,7 @@ class WarmPool:
         self.asked: dict[Any, tuple[str, Any]] = {}       # claim or creation replies due
         self.busy: dict[Any, tuple[str, Any, Task, float, int]] = {}
         self.checked = -1e9
+        self.created = 0  # workers this driver started
 
     # -- workers ------------------------------------------------------------------------------
     def open(self) -> None:
@@ -92,6 +93,7 @@ class WarmPool:
             scheduling_strategy=NodeAffinitySchedulingStrategy(node_id, soft=False),
         ).remote(self.token, self.fingerprint, self.idle_s)
         self.asked[handle.claim.remote(self.token, self.idle_s)] = (name, handle)
+        self.created += 1
 
     def release(self) -> None:
         """Give back every worker held (they stay warm for the next driver)."""
