@@ -149,7 +149,7 @@ def test_a_worker_past_its_deadline_is_killed_and_replaced(tmp_path: Path, capsy
     again = write_experiment(tmp_path, name="after", runs=2)
     sweep(capsys, again, tmp_path / "after.db", head)  # replacements are created
     after = workers(head)
-    assert len(after) == 2 and not set(after) & set(before)
+    assert len(after) == 2 and not set(after.values()) & set(before.values())  # new processes
 
 
 def test_a_worker_lost_mid_sweep_loses_no_episode(tmp_path: Path, capsys, head: str) -> None:

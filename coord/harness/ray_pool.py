@@ -3,12 +3,12 @@
 A new Ray job starts new worker processes (Ray, coord and numba's caches loaded: about 2 s
 here) before its first episode. With `--address` and `--keep-warm SECONDS` > 0, a sweep runs
 its episodes on `ray_worker.WarmWorker` actors instead: detached, named
-``coord-worker-<code fingerprint>-<node>-<id>`` in the namespace ``coord``, so the next sweep
-of the same code (any driver) finds them ready. For one code fingerprint there is one worker
-per CPU of each node, placed on that node; it reserves no Ray CPU (idle, it must not hold back
-other jobs; busy, Ray's scheduler does not see its CPU). One driver at a time holds each (a
-lease renewed by every call, given back at the end of the sweep, lapsing `ray_worker.LEASE_S` after a
-driver dies); a worker ends itself once idle for `--keep-warm` seconds. A driver claims the
+``coord-worker-<code fingerprint>-<node>-<slot>`` in the namespace ``coord``, so the next sweep
+of the same code (any driver) finds them ready. There is one slot per CPU of each node, its
+worker placed on that node; a worker reserves no Ray CPU (idle, it must not hold back other
+jobs; busy, Ray's scheduler does not see its CPU). One driver at a time holds each (a lease
+renewed by every call, given back at the end of the sweep, lapsing `ray_worker.LEASE_S` after
+a driver dies); a worker ends itself once idle for `--keep-warm` seconds. A driver claims the
 free workers, creates the missing ones, and polls for workers another driver gives back.
 
 One episode in flight per worker: the driver's deadline (the episode's timeout plus
@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import time
 import uuid
-from collections import Counter, deque
+from collections import deque
 from collections.abc import Iterable, Iterator
 from typing import TYPE_CHECKING, Any
 
@@ -73,25 +73,34 @@ class WarmPool:
             return
         named = {a["name"] for a in ray.util.list_named_actors(all_namespaces=True)
                  if a.get("namespace") == NAMESPACE and a["name"].startswith(self.prefix)}
-        for name in sorted(named - held):
-            try:
-                handle = ray.get_actor(name, namespace=NAMESPACE)
-            except ValueError:  # gone since it was listed
-                continue
-            self.asked[handle.claim.remote(self.token, self.idle_s)] = (name, handle)
-        on_node = Counter(name[len(self.prefix):][:NODE_CHARS] for name in named | held)
         for node, (node_id, cpus) in nodes.items():
-            for _ in range(cpus - on_node[node]):
-                self._create(node, node_id)
+            for slot in range(cpus):  # one name per CPU: the pool never outgrows the node
+                name = f"{self.prefix}{node}-{slot}"
+                if name in held:
+                    continue
+                if name in named:
+                    self._claim(name)
+                else:
+                    self._create(name, node_id)
 
-    def _create(self, node: str, node_id: str) -> None:
+    def _claim(self, name: str) -> None:
+        try:
+            handle = self.ray.get_actor(name, namespace=NAMESPACE)
+        except ValueError:  # gone since it was listed
+            return
+        self.asked[handle.claim.remote(self.token, self.idle_s)] = (name, handle)
+
+    def _create(self, name: str, node_id: str) -> None:
         from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
-        name = f"{self.prefix}{node}-{uuid.uuid4().hex[:8]}"
-        handle = self.actor.options(
-            name=name, namespace=NAMESPACE, lifetime="detached",
-            scheduling_strategy=NodeAffinitySchedulingStrategy(node_id, soft=False),
-        ).remote(self.token, self.fingerprint, self.idle_s)
+        try:
+            handle = self.actor.options(
+                name=name, namespace=NAMESPACE, lifetime="detached",
+                scheduling_strategy=NodeAffinitySchedulingStrategy(node_id, soft=False),
+            ).remote(self.token, self.fingerprint, self.idle_s)
+        except ValueError:  # another driver created it just now (or its name is not free yet)
+            self._claim(name)
+            return
         self.asked[handle.claim.remote(self.token, self.idle_s)] = (name, handle)
         self.created += 1
 
