@@ -73,8 +73,8 @@ def start_head(tmp: Path) -> tuple[subprocess.Popen, str]:
     env = {k: v for k, v in os.environ.items()
            if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
     temp = tempfile.mkdtemp(prefix="rayb", dir="/tmp")  # Ray's socket paths must be short
-    ray_cli = Path(sys.executable).with_name("ray")
-    head = subprocess.Popen([str(ray_cli), "start", "--head", "--block", "--num-cpus", "2",
+    head = subprocess.Popen([sys.executable, "-m", "ray.scripts.scripts", "start", "--head",
+                             "--block", "--num-cpus", "2",
                              "--port", str(port), "--include-dashboard=false",
                              "--disable-usage-stats", "--temp-dir", temp],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,

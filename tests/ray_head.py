@@ -39,7 +39,7 @@ def running_head(cpus: int = 2, env: dict[str, str] | None = None) -> Iterator[s
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     temp = tempfile.mkdtemp(prefix="rayh", dir="/tmp")  # Ray's socket paths must be short
-    head = subprocess.Popen([str(Path(sys.executable).with_name("ray")), "start", "--head",
+    head = subprocess.Popen([sys.executable, "-m", "ray.scripts.scripts", "start", "--head",
                              "--block", "--num-cpus", str(cpus), "--port", str(port),
                              "--include-dashboard=false", "--disable-usage-stats",
                              "--temp-dir", temp], env={**os.environ, **(env or {})},
