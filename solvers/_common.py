@@ -143,6 +143,14 @@ class LRUCache(OrderedDict):
             self.popitem(last=False)
 
 
+def native_values(arrays: dict[str, np.ndarray]) -> dict[str, memoryview]:
+    """Float arrays as flat C-order memoryviews for a native ``update``: the same values,
+    read ~3x faster than from an ndarray by bindings that take a sequence of floats (Clarabel
+    0.11: 0.19 ms instead of 0.55 ms for the data of 200 controller QPs)."""
+    return {k: memoryview(np.ascontiguousarray(a, dtype=float).reshape(-1))
+            for k, a in arrays.items()}
+
+
 def clock() -> float:
     """``time.perf_counter`` (one name for every back-end)."""
     return time.perf_counter()

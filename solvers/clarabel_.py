@@ -33,6 +33,7 @@ from solvers._common import (
     clock,
     dense_csc,
     finish,
+    native_values,
     split_time,
     upper_csc,
     upper_pattern,
@@ -226,19 +227,18 @@ class ClarabelSolver(SolverBase):
             elif len(qps) == 1:  # no concatenations
                 rows, cols = self._triangle(qps[0].n)
                 Ac, bc = mats[0]
+                kw: dict[str, Any] = {"P": qps[0].P[rows, cols], "q": qps[0].q}
                 if layout.n_rows:
-                    solver.update(P=qps[0].P[rows, cols], q=qps[0].q, A=Ac.ravel(order="F"),
-                                  b=bc)
-                else:
-                    solver.update(P=qps[0].P[rows, cols], q=qps[0].q)
+                    kw["A"], kw["b"] = Ac.ravel(order="F"), bc
+                solver.update(**native_values(kw))
             else:
                 rows, cols = self._triangle(qps[0].n)
-                kw: dict[str, Any] = {"P": np.concatenate([qp.P[rows, cols] for qp in qps]),
-                                      "q": np.concatenate([qp.q for qp in qps])}
+                kw = {"P": np.concatenate([qp.P[rows, cols] for qp in qps]),
+                      "q": np.concatenate([qp.q for qp in qps])}
                 if layout.n_rows:
                     kw["A"] = np.concatenate([Ac.ravel(order="F") for Ac, _ in mats])
                     kw["b"] = np.concatenate([bc for _, bc in mats])
-                solver.update(**kw)
+                solver.update(**native_values(kw))
             res = solver.solve()
             res = _Native(str(res.status), np.asarray(res.x), np.asarray(res.z),
                           int(res.iterations))

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
-from solvers._common import clock, dense_pattern, split_time, upper_pattern
+from solvers._common import clock, dense_pattern, native_values, split_time, upper_pattern
 from solvers.base import Solution, Status
 from solvers.stack import SharedCones, Stack, StackResult, objectives
 
@@ -45,10 +45,11 @@ def groups(stack: Stack) -> list[list[int]]:
 
 
 class _Block(NamedTuple):
-    """A group's joint solve: x (k, n), z (k, n_rows) and what every problem shares."""
+    """A group's joint solve: x (k, n), z (k, n_rows) (None: not read) and what every
+    problem shares."""
 
     x: np.ndarray
-    z: np.ndarray
+    z: np.ndarray | None
     status: Status
     native_status: str
     iterations: int
@@ -61,7 +62,7 @@ def solve_stack(solver: ClarabelSolver, stack: Stack) -> list[Solution]:
     out: list[Solution | None] = [None] * len(stack)
     for idx in groups(stack) if len(stack) else []:
         layout = solver._layout(stack.qp(idx[0]))
-        block = _solve_group(solver, layout, stack, idx) if len(idx) > 1 else None
+        block = _solve_group(solver, layout, stack, idx, duals=True) if len(idx) > 1 else None
         sols = (_solutions(solver, layout, stack, idx, block) if block is not None
                 else [solver.solve(stack.qp(i)) for i in idx])
         for i, sol in zip(idx, sols):
@@ -84,17 +85,21 @@ def solve_stack_result(solver: ClarabelSolver, stack: Stack) -> StackResult:
         out.x[idx] = block.x
         out.ok[idx] = True  # a joint solve that is not ok was re-solved one by one
         b_share, s_share = split_time(block.build_s, k), split_time(block.solve_s, k)
+        if k == len(stack):  # one structure: whole lists
+            out.status, out.iterations = [block.status.name] * k, [block.iterations] * k
+            out.build_time_s, out.solve_time_s = [b_share] * k, [s_share] * k
+            continue
         for i in idx:
             out.status[i], out.iterations[i] = block.status.name, block.iterations
             out.build_time_s[i], out.solve_time_s[i] = b_share, s_share
     return out
 
 
-def _solve_group(solver: ClarabelSolver, layout: _Layout, stack: Stack,
-                 idx: list[int]) -> _Block | None:
+def _solve_group(solver: ClarabelSolver, layout: _Layout, stack: Stack, idx: list[int],
+                 duals: bool = False) -> _Block | None:
     """``_solve_block``'s native calls for the group ``idx``: its cached block solver updated,
     or a new one built from the same CSC arrays ``block_diag_csc`` makes, and solved (None:
-    not solved, or a status that is not ok)."""
+    not solved, or a status that is not ok); z is read only for ``duals``."""
     from solvers.clarabel_ import _STATUS
 
     t0 = clock()
@@ -116,13 +121,14 @@ def _solve_group(solver: ClarabelSolver, layout: _Layout, stack: Stack,
             solver._cache.put(key, native)
             build, t0 = clock() - t0, clock()
         else:
-            kw: dict[str, Any] = {"P": p_data.ravel(), "q": q.ravel()}
+            kw: dict[str, Any] = {"P": p_data, "q": q}
             if r:
-                kw["A"], kw["b"] = a_data.ravel(), b.ravel()
-            native.update(**kw)
+                kw["A"], kw["b"] = a_data, b
+            native.update(**native_values(kw))
         res = native.solve()
         status_name, iters = str(res.status), int(res.iterations)
-        x, z = np.array(res.x, dtype=float), np.asarray(res.z, dtype=float)
+        x = np.array(res.x, dtype=float)
+        z = np.asarray(res.z, dtype=float).reshape(k, r) if duals else None
     except Exception:  # noqa: BLE001  as _solve_block: dropped, solved one by one
         solver._cache.pop(key, None)
         return None
@@ -130,8 +136,7 @@ def _solve_group(solver: ClarabelSolver, layout: _Layout, stack: Stack,
     status = _STATUS.get(status_name, Status.OTHER)
     if not status.ok:
         return None
-    return _Block(x.reshape(k, n), z.reshape(k, r), status, status_name, iters, build, solve_s,
-                  hit)
+    return _Block(x.reshape(k, n), z, status, status_name, iters, build, solve_s, hit)
 
 
 def _solutions(solver: ClarabelSolver, layout: _Layout, stack: Stack, idx: list[int],
