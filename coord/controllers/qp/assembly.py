@@ -9,9 +9,11 @@ structures), then the slacks' rows s >= 0, then the fixed blocks' rows (list ord
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
 
 from coord.controllers.qp.constraints import BASE_VARIABLES, Barrier, Context, Fixed
@@ -57,24 +59,37 @@ def prune(rows: Barrier, lay: dict[str, int], v_box: np.ndarray,
           w_box: np.ndarray) -> Barrier:
     """Leave out rows a x >= lo that hold for every command with ||(vx, vy)|| <= v_box,
     |omega| <= w_box and slacks >= 0: lo <= -(v_box |a_v| + w_box |a_omega|)."""
-    o = rows.owner
-    worst = -(v_box[o] * np.hypot(rows.a[:, lay["vx"]], rows.a[:, lay["vy"]])
-              + w_box[o] * np.abs(rows.a[:, lay["omega"]]))
-    keep = rows.lo > worst
-    return Barrier(rows.a[keep], rows.lo[keep], o[keep])
+    keep = _kept(rows.a, rows.lo, rows.owner, v_box, w_box, lay["vx"], lay["vy"], lay["omega"])
+    return Barrier(rows.a[keep], rows.lo[keep], rows.owner[keep])
 
 
-def pad(rows: Barrier, n: int, n_vars: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Barrier rows as (N, k, n_vars), lo, hi with k the largest count of a robot; the
-    missing rows of a robot are 0 >= -1."""
-    bounds = np.searchsorted(rows.owner, np.arange(n + 1))
-    k = int(np.diff(bounds).max(initial=0))
-    a = np.zeros((n, k, n_vars))
-    lo = np.full((n, k), -1.0)
-    slot = np.arange(len(rows.owner)) - bounds[rows.owner]
-    a[rows.owner, slot] = rows.a
-    lo[rows.owner, slot] = rows.lo
-    return a, lo, np.full((n, k), np.inf)
+@numba.njit(cache=True, nogil=True)
+def _kept(a, lo, owner, v_box, w_box, c_vx, c_vy, c_omega):  # pragma: no cover
+    """`prune`'s test per row (math.hypot: numpy's hypot, bit for bit)."""
+    keep = np.empty(len(lo), np.bool_)
+    for r in range(len(lo)):
+        o = owner[r]
+        worst = -(v_box[o] * math.hypot(a[r, c_vx], a[r, c_vy]) + w_box[o] * abs(a[r, c_omega]))
+        keep[r] = lo[r] > worst
+    return keep
+
+
+def largest_count(rows: Barrier, n: int) -> int:
+    """The largest number of rows of one robot."""
+    return int(np.bincount(rows.owner, minlength=n).max(initial=0))
+
+
+@numba.njit(cache=True, nogil=True)
+def _place(a, lo, at, rows_a, rows_lo, owner):  # pragma: no cover
+    """Rows grouped by owner into a[owner, at + slot], lo[owner, at + slot], slot the row's
+    rank within its owner's group."""
+    slot, prev = -1, -1
+    for r in range(len(owner)):
+        o = owner[r]
+        slot = slot + 1 if o == prev else 0
+        prev = o
+        a[o, at + slot, :] = rows_a[r]
+        lo[o, at + slot] = rows_lo[r]
 
 
 def block_rows(blocks: list, ctx: Context, prune_rows: bool) -> list[Fixed | Barrier]:
@@ -88,30 +103,32 @@ def block_rows(blocks: list, ctx: Context, prune_rows: bool) -> list[Fixed | Bar
 
 
 def assemble(blocks: list, ctx: Context, prune_rows: bool):
-    """(A (N, m, n), lo, hi, cones per robot) of all blocks at this step."""
+    """(A (N, m, n), lo, hi, cones per robot) of all blocks at this step, written into arrays
+    allocated once: each barrier block's rows padded to its largest count of a robot (a
+    robot's missing rows are 0 >= -1), then the slacks' rows, then the fixed blocks'."""
     lay, nv, n = ctx.layout, ctx.n_vars, ctx.world.n
-    parts_a, parts_lo, parts_hi, fixed = [], [], [], []
-    for out in block_rows(blocks, ctx, prune_rows):
-        if isinstance(out, Barrier):
-            a, lo, hi = pad(out, n, nv)
-            parts_a.append(a)
-            parts_lo.append(lo)
-            parts_hi.append(hi)
-        else:
-            fixed.append(out)
-    for name in layout_slacks(lay):
-        parts_a.append(np.broadcast_to(np.eye(nv)[lay[name]], (n, 1, nv)))  # s >= 0
-        parts_lo.append(np.zeros((n, 1)))
-        parts_hi.append(np.full((n, 1), np.inf))
+    parts = block_rows(blocks, ctx, prune_rows)
+    barriers = [p for p in parts if isinstance(p, Barrier)]
+    fixed = [p for p in parts if not isinstance(p, Barrier)]
+    counts = [largest_count(rows, n) for rows in barriers]
+    slacks = layout_slacks(lay)
+    m_b, m_s = sum(counts), len(slacks)
+    m = m_b + m_s + sum(out.a.shape[1] for out in fixed)
+    a, lo, hi = np.zeros((n, m, nv)), np.empty((n, m)), np.empty((n, m))
+    lo[:, :m_b], hi[:, :m_b + m_s] = -1.0, np.inf
+    at = 0
+    for rows, k in zip(barriers, counts):
+        _place(a, lo, at, rows.a, rows.lo, rows.owner)
+        at += k
+    for name in slacks:  # s >= 0
+        a[:, at, lay[name]], lo[:, at] = 1.0, 0.0
+        at += 1
     for out in fixed:
-        parts_a.append(out.a)
-        parts_lo.append(out.lo)
-        parts_hi.append(out.hi)
+        k = out.a.shape[1]
+        a[:, at:at + k], lo[:, at:at + k], hi[:, at:at + k] = out.a, out.lo, out.hi
+        at += k
     cones = join_cones([out.cones for out in fixed if out.cones is not None], n)
-    if not parts_a:
-        return np.zeros((n, 0, nv)), np.zeros((n, 0)), np.zeros((n, 0)), cones
-    return (np.concatenate(parts_a, 1), np.concatenate(parts_lo, 1),
-            np.concatenate(parts_hi, 1), cones)
+    return a, lo, hi, cones
 
 
 def join_cones(parts: list, n: int) -> list[tuple] | Any:
@@ -132,5 +149,5 @@ def layout_slacks(lay: dict[str, int]) -> list[str]:
     return [name for name in lay if name not in BASE_VARIABLES]
 
 
-__all__ = ["Barrier", "Context", "Fixed", "assemble", "block_rows", "box_bounds", "layout", "pad",
-           "prune"]
+__all__ = ["Barrier", "Context", "Fixed", "assemble", "block_rows", "box_bounds", "largest_count",
+           "layout", "prune"]

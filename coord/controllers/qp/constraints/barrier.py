@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from coord.controllers.qp.constraints import Barrier
@@ -55,14 +56,32 @@ def barrier_rows(cfg: BarrierConfig, ctx, i: np.ndarray, d: np.ndarray, n: np.nd
     if not selected:
         keep = nearest(i, d, world.n, cfg.max_rows)
         i, d, n, p_i, v_k = i[keep], d[keep], n[keep], p_i[keep], v_k[keep]
-    r = p_i - world.poses[i, :2]
-    decay = cfg.alpha * (d - cfg.d_safe) / world.dt
-    lower = -0.5 * decay if reciprocal else np.einsum("ij,ij->i", n, v_k) - decay
-    a = np.zeros((len(d), ctx.n_vars))
-    a[:, lay["vx"]], a[:, lay["vy"]] = n[:, 0], n[:, 1]
-    a[:, lay["omega"]] = n[:, 1] * r[:, 0] - n[:, 0] * r[:, 1]
-    a[:, lay[slack]] = 1.0
+    a, lower = _rows(np.asarray(i, np.int64), d, n, p_i, v_k, world.poses, cfg.alpha,
+                     cfg.d_safe, float(world.dt), reciprocal, ctx.n_vars, lay["vx"], lay["vy"],
+                     lay["omega"], lay[slack])
     return Barrier(a, lower, i)
+
+
+@numba.njit(cache=True, nogil=True)
+def _rows(i, d, n, p_i, v_k, poses, alpha, d_safe, dt, reciprocal, n_vars, c_vx, c_vy,
+          c_omega, c_slack):  # pragma: no cover
+    """The rows a (R, n_vars) and lower bounds (R,) above, with r = p_i - x_i; n . v_k
+    summed as (0 + n_x v_x) + n_y v_y (numpy's einsum order: the same bits)."""
+    m = len(d)
+    a = np.zeros((m, n_vars))
+    lower = np.empty(m)
+    for r in range(m):
+        nx, ny = n[r, 0], n[r, 1]
+        rx, ry = p_i[r, 0] - poses[i[r], 0], p_i[r, 1] - poses[i[r], 1]
+        decay = alpha * (d[r] - d_safe) / dt
+        if reciprocal:
+            lower[r] = -0.5 * decay
+        else:
+            lower[r] = ((0.0 + nx * v_k[r, 0]) + ny * v_k[r, 1]) - decay
+        a[r, c_vx], a[r, c_vy] = nx, ny
+        a[r, c_omega] = ny * rx - nx * ry
+        a[r, c_slack] = 1.0
+    return a, lower
 
 
 def obstacle_rows(prox, n_robots: int, select) -> tuple[np.ndarray, ...]:

@@ -41,10 +41,7 @@ class Robots:
     def rows(self, ctx: Context) -> Barrier:
         world, prox = ctx.world, ctx.prox
         i, k, d, p_i, p_k = nearest_pairs(prox, self.cfg.max_rows)
-        v_k, p_ref = world.velocities[k], world.poses[k, :2]
-        n = (p_i - p_k) / np.maximum(d, 1e-12)[:, None]
-        v_pk = v_k[:, :2] + v_k[:, 2:3] * np.stack([-(p_k - p_ref)[:, 1],
-                                                     (p_k - p_ref)[:, 0]], 1)
+        n, v_pk = _normals(p_i, p_k, d, k, world.velocities, world.poses)
         return barrier_rows(self.cfg, ctx, i, d, n, p_i, v_pk, self.slack, self.cfg.reciprocal,
                             selected=True)
 
@@ -57,6 +54,20 @@ def nearest_pairs(prox: Proximity, max_rows: int) -> tuple[np.ndarray, ...]:
     v = _select(prox.robot, prox.neighbor, prox.distance, prox.n_robots, max_rows)
     return _gather(v, prox.robot, prox.neighbor, prox.distance, prox.points, prox.point,
                    prox.closest)
+
+
+@numba.njit(cache=True, nogil=True)
+def _normals(p_i, p_k, d, k, vel, poses):  # pragma: no cover
+    """n = (p_i - p_k) / max(d, 1e-12) and v_k(p_k) = v_k + omega_k x (p_k - x_k) per row."""
+    m = len(d)
+    n, v = np.empty((m, 2)), np.empty((m, 2))
+    for r in range(m):
+        s = max(d[r], 1e-12)
+        n[r, 0], n[r, 1] = (p_i[r, 0] - p_k[r, 0]) / s, (p_i[r, 1] - p_k[r, 1]) / s
+        j = k[r]
+        ox, oy = p_k[r, 0] - poses[j, 0], p_k[r, 1] - poses[j, 1]
+        v[r, 0], v[r, 1] = vel[j, 0] + vel[j, 2] * -oy, vel[j, 1] + vel[j, 2] * ox
+    return n, v
 
 
 @numba.njit(cache=True, nogil=True)
