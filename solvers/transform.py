@@ -112,11 +112,14 @@ def restore_x(T: np.ndarray, x: np.ndarray | None) -> np.ndarray | None:
 def restore_many(T: np.ndarray | None, x: np.ndarray) -> np.ndarray:
     """``x = T x'`` of stacked problems, ``T (N, n, n)``, ``x' (N, n)`` (``T`` None: ``x'``),
     as ``T[i] @ x'[i]`` row by row; a diagonal ``T`` (``diagonal``'s) as ``x' d``, the same
-    values (its other terms are exact zeros; a zero's sign aside)."""
+    values (its other terms are exact zeros; a zero's sign aside); a ``T`` broadcast over the
+    problems (stride 0) is checked once."""
     if T is None:
         return x
-    d = np.diagonal(T, axis1=-2, axis2=-1)
-    if np.array_equal(T, d[..., None] * np.eye(T.shape[-1])):
+    one = T.ndim == 3 and T.strides[0] == 0  # one map broadcast over the problems
+    T0 = T[0] if one else T
+    d = np.diagonal(T0, axis1=-2, axis2=-1)
+    if np.array_equal(T0, d[..., None] * np.eye(T.shape[-1])):
         return x * d
     return np.stack([T[i] @ x[i] for i in range(len(x))]).reshape(x.shape)
 

@@ -98,7 +98,10 @@ def test_restore_many_is_each_problems_product():
     x = rng.normal(size=(30, 4))
     general = rng.normal(size=(30, 4, 4))
     diagonal = np.broadcast_to(solvers.diagonal(np.array([1.0, 1.0, 1.0, 1e-3])), (30, 4, 4))
-    for T in (general, diagonal):  # the per-problem path the QP objects take
+    shared = np.broadcast_to(general[0], (30, 4, 4))  # one non-diagonal map, broadcast
+    per_problem = diagonal.copy()
+    per_problem[3, 0, 1] = 0.5  # diagonal but for one problem
+    for T in (general, diagonal, shared, per_problem):  # the per-problem path the QPs take
         want = np.stack([solvers.transform.restore_x(T[i], x[i]) for i in range(len(x))])
         assert np.array_equal(restore_many(T, x), want)
     assert restore_many(None, x) is x

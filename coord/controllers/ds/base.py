@@ -68,10 +68,19 @@ class DSController:
     def point_velocities(self, world: World, prox) -> tuple[np.ndarray, np.ndarray]:
         """Desired velocity and weight of every control point (1)-(14); records per robot in
         `self.repelled` whether a repulsion acts on one of its points (for output stages)."""
-        self.attractors = world.control_targets()  # the targets may move (dynamic attractors)
+        self.attractors = self.control_targets(world)  # the targets may move (dynamic attractors)
         xdot, weight, repelled = point_velocities(world, prox, self.attractors, self.switches)
         self.repelled = np.bincount(world.control_owner, repelled, world.n) > 0
         return xdot, weight
+
+    def control_targets(self, world: World) -> np.ndarray:
+        """`world.control_targets()`, computed again only when the world or the bits of its
+        targets changed since the last call."""
+        bits = world.targets.tobytes()
+        if getattr(self, "_targets_of", None) is not world or self._targets_bits != bits:
+            self._targets_of, self._targets_bits = world, bits
+            self._targets_at = world.control_targets()
+        return self._targets_at
 
     def command(self, world: World, t: float) -> Command:
         prox = sense(world)

@@ -104,6 +104,7 @@ class VPFMQP(VPFM):
         super().__init__(cfg)
         self.blocks = blocks_.make_blocks(cfg.constraints)
         self.layout = layout(self.blocks)
+        self._scaling: dict[tuple, np.ndarray] = {}  # `variable_map`'s slack scaling by shape
 
     def start(self, world: World) -> None:
         import solvers
@@ -157,10 +158,12 @@ class VPFMQP(VPFM):
 
         cfg, T, lay = self.cfg, None, self.layout.index
         if self.layout.slacks and cfg.scale_slack:
-            d = np.ones(self.n_vars)
-            for name in self.layout.slacks:
-                d[lay[name]] = 1.0 / cfg.slack_linear
-            T = np.broadcast_to(solvers.diagonal(d), p.shape)
+            T = self._scaling.get(p.shape)
+            if T is None:  # one read-only map for every step of this shape
+                d = np.ones(self.n_vars)
+                for name in self.layout.slacks:
+                    d[lay[name]] = 1.0 / cfg.slack_linear
+                T = self._scaling[p.shape] = np.broadcast_to(solvers.diagonal(d), p.shape)
         if cfg.whiten and not cone:
             W = solvers.whitening(p, (0, 1, 2), cfg.whiten_cond)  # disjoint from the slacks
             T = W if T is None else W @ T

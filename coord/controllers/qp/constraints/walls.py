@@ -41,7 +41,7 @@ class Walls:
     def rows(self, ctx: Context) -> Barrier:
         world, prox = ctx.world, ctx.prox
         n_walls = len(world.walls)
-        if hasattr(prox, "n_robots"):
+        if n_walls and hasattr(prox, "n_robots"):
             i, d, n, p, _ = obstacle_rows(prox, prox.n_robots, lambda j: j < n_walls)
         elif n_walls:
             i, d, n, p = self._fcl_rows(world)
