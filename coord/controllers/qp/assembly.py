@@ -136,6 +136,8 @@ def join_cones(parts: list, n: int) -> list[tuple] | Any:
     part is one, else a tuple per robot."""
     from solvers.stack import SharedCones
 
+    if len(parts) == 1 and isinstance(parts[0], SharedCones):
+        return parts[0]  # as joined: the same rows and bounds
     if parts and all(isinstance(p, SharedCones) for p in parts):
         return SharedCones(sum((p.rows for p in parts), ()),
                            np.concatenate([p.bounds for p in parts], 1))
