@@ -59,6 +59,8 @@ def prune(rows: Barrier, lay: dict[str, int], v_box: np.ndarray,
           w_box: np.ndarray) -> Barrier:
     """Leave out rows a x >= lo that hold for every command with ||(vx, vy)|| <= v_box,
     |omega| <= w_box and slacks >= 0: lo <= -(v_box |a_v| + w_box |a_omega|)."""
+    if not len(rows.lo):
+        return rows
     keep = _kept(rows.a, rows.lo, rows.owner, v_box, w_box, lay["vx"], lay["vy"], lay["omega"])
     return Barrier(rows.a[keep], rows.lo[keep], rows.owner[keep])
 
@@ -76,6 +78,8 @@ def _kept(a, lo, owner, v_box, w_box, c_vx, c_vy, c_omega):  # pragma: no cover
 
 def largest_count(rows: Barrier, n: int) -> int:
     """The largest number of rows of one robot."""
+    if not len(rows.owner):
+        return 0
     return int(np.bincount(rows.owner, minlength=n).max(initial=0))
 
 
@@ -118,14 +122,16 @@ def assemble(blocks: list, ctx: Context, prune_rows: bool):
     lo[:, :m_b], hi[:, :m_b + m_s] = -1.0, np.inf
     at = 0
     for rows, k in zip(barriers, counts):
-        _place(a, lo, at, rows.a, rows.lo, rows.owner)
+        if k:
+            _place(a, lo, at, rows.a, rows.lo, rows.owner)
         at += k
     for name in slacks:  # s >= 0
         a[:, at, lay[name]], lo[:, at] = 1.0, 0.0
         at += 1
     for out in fixed:
         k = out.a.shape[1]
-        a[:, at:at + k], lo[:, at:at + k], hi[:, at:at + k] = out.a, out.lo, out.hi
+        if k:
+            a[:, at:at + k], lo[:, at:at + k], hi[:, at:at + k] = out.a, out.lo, out.hi
         at += k
     cones = join_cones([out.cones for out in fixed if out.cones is not None], n)
     return a, lo, hi, cones
