@@ -26,7 +26,11 @@ CASES = [("table1", "vpfm", {"radius": 0.1}, "antipodal.toml"),
                                   "safe_hdsm.no_tail_effect": True,
                                   "safe_hdsm.radial_basis": True, "safe_hdsm.safety": "code",
                                   "safe_hdsm.stop_when_converged": True}, "dense_hexagons.toml"),
-         ("table3", "vpfm", {}, "auto_assembly.toml")]
+         ("table3", "vpfm", {}, "auto_assembly.toml"),
+         ("table2", "vpfm_qp", {"radius": 0.4}, "dense_hexagons.toml"),
+         ("table4", "vpfm_qp", {"attractors": "dynamic", "vpfm_qp.constraints": [
+             "robots", "walls", "user", {"look_ahead": 2.0, "name": "user_lane"}, "omega",
+             "speed"]}, "clear_way.toml")]
 
 
 @pytest.fixture(scope="module")
@@ -57,7 +61,10 @@ def test_a_stored_episode_runs_again_to_the_same_record(store, experiment, metho
     for key, value in stored.items():
         if key in TIMING:
             continue
-        if isinstance(value, float):
+        if key == "solver":  # the solver calls' summary, its times (keys *_s) aside
+            value = {k: v for k, v in value.items() if not k.endswith("_s")}
+            assert {k: v for k, v in record[key].items() if not k.endswith("_s")} == value
+        elif isinstance(value, float):
             assert record[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
         else:
             assert record[key] == value, key
