@@ -20,7 +20,6 @@ from coord.controllers.base import release
 from coord.errors import CoordError
 from coord.sim import scenarios
 from coord.sim.collision import CollisionWorld
-from coord.sim.heap import keep_heap
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 # The paper's public code (GitHub Mikasatlx/VPFM-BioRob-EPFL) timed on this project's 2-core
@@ -82,7 +81,6 @@ def _closed_loop(ctrl: Any, world: Any, dt: float, steps: int
                  ) -> tuple[np.ndarray, list[float], list[float]]:
     """Controller seconds per step, per robot solve seconds and per robot seconds of the work
     around the solves (where reported) over `steps` steps (after one warm-up call)."""
-    keep_heap()  # as every episode's loop (`coord.sim.loop.simulate`)
     ctrl.command(world, 0.0)  # loads compiled kernels
     times = np.empty(steps)
     solves: list[float] = []

@@ -25,7 +25,6 @@ from coord.controllers.base import release
 from coord.sim import record as records
 from coord.sim import scenarios
 from coord.sim.collision import TOUCH_TOL, CollisionWorld
-from coord.sim.heap import keep_heap
 from coord.sim.world import World
 
 
@@ -63,7 +62,6 @@ def simulate(world: World, controller: Controller, dt: float, steps: int, *,
              keep_trajectory: bool = False) -> Episode:
     """Step `world` under `controller` (already reset) until collision, convergence or
     `steps` steps (deadlock)."""
-    keep_heap()
     user = world.user
     collisions = CollisionWorld(world.polygons, walls=world.walls or None,
                                 user_radius=None if user is None else user.radius)
