@@ -199,3 +199,26 @@ def test_bad_record(tmp_path: Path) -> None:
         with pytest.raises(CoordError):
             put(store, "e", "m", {}, 0, 0, {"outcome": "deadlock", "x": object()})
         assert store.records() == []
+
+
+def test_stores_opened_at_once_on_a_new_file_all_see_the_whole_schema(tmp_path: Path) -> None:
+    import threading
+
+    for attempt in range(20):  # several openers race to create the tables
+        path = tmp_path / f"race{attempt}.db"
+        start, errors = threading.Barrier(6), []
+
+        def open_store(path: Path = path, start: threading.Barrier = start) -> None:
+            start.wait()
+            try:
+                with ResultStore(path, writable=True):
+                    pass
+            except CoordError as exc:
+                errors.append(str(exc))
+
+        threads = [threading.Thread(target=open_store) for _ in range(6)]
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join()
+        assert errors == [], errors[0]

@@ -217,9 +217,16 @@ class ResultStore:
         self._retry(lambda: conn.execute("PRAGMA journal_mode=WAL"))
         if not table_info(conn, TABLE):
             def create() -> None:
-                with conn:
+                # one write transaction: sqlite3 commits each DDL statement on its own
+                # otherwise, and a concurrent opener would see part of the schema
+                conn.execute("BEGIN IMMEDIATE")
+                try:
                     for ddl in (SCHEMA, CLAIMS, SETTINGS, INDEX):
                         conn.execute(ddl)
+                    conn.commit()
+                finally:
+                    if conn.in_transaction:
+                        conn.rollback()
             self._retry(create)
         if is_legacy(conn):
             raise CoordError("holds episodes in the legacy format (keyed by experiment name); "
