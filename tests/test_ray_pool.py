@@ -189,7 +189,7 @@ def test_a_killed_driver_then_a_rerun_store_every_episode_once(tmp_path: Path, c
         while time.monotonic() < deadline and proc.poll() is None and stored(db) < 3:
             time.sleep(0.05)
         assert proc.poll() is None, "the sweep ended before it could be killed"
-        proc.send_signal(signal.SIGKILL)  # its leases lapse; its episodes in flight finish
+        proc.send_signal(signal.SIGKILL)  # its workers see it die and give their leases back
         proc.wait(timeout=30)
     finally:
         if proc.poll() is None:
@@ -198,6 +198,41 @@ def test_a_killed_driver_then_a_rerun_store_every_episode_once(tmp_path: Path, c
     sweep(capsys, exp, db, head)
     assert raw_count(db) == (runs, runs)
     assert len(workers(head)) == 2
+
+
+def cpu_seconds(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_an_episode_running_for_a_killed_driver_ends_with_its_worker(tmp_path: Path, capsys,
+                                                                     head: str) -> None:
+    sweep(capsys, write_experiment(tmp_path, name="warm", runs=2), tmp_path / "w.db", head)
+    exp = write_experiment(tmp_path, name="orphan", runs=2, t_max="[60.0]",
+                           methods='["cbf_mpc"]')  # minutes per episode
+    pids = list(workers(head).values())
+    assert len(pids) == 2
+    start = {pid: cpu_seconds(pid) for pid in pids}
+    proc = subprocess.Popen([sys.executable, "-m", "coord.cli", "sweep", exp, "--db",
+                             str(tmp_path / "o.db"), "--no-table", "--executor", "ray",
+                             "--address", head], env=ENV, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and any(cpu_seconds(p) - start[p] < 1.0
+                                                  for p in pids):
+            time.sleep(0.2)  # until both workers are well into an episode
+        assert proc.poll() is None
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and any(Path(f"/proc/{p}").exists() for p in pids):
+        time.sleep(0.2)
+    assert not any(Path(f"/proc/{p}").exists() for p in pids)  # no orphan episode runs on
 
 
 def test_idle_warm_workers_end_themselves(tmp_path: Path, capsys, head: str) -> None:

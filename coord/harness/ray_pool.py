@@ -7,8 +7,9 @@ its episodes on `ray_worker.WarmWorker` actors instead: detached, named
 of the same code (any driver) finds them ready. There is one slot per CPU of each node, its
 worker placed on that node; a worker reserves no Ray CPU (idle, it must not hold back other
 jobs; busy, Ray's scheduler does not see its CPU). One driver at a time holds each (a lease
-renewed by every call, given back at the end of the sweep, lapsing `ray_worker.LEASE_S` after
-a driver dies); a worker ends itself once idle for `--keep-warm` seconds. A driver claims the
+renewed by every call, given back at the end of the sweep, and at once when a worker sees its
+driver die, which also ends an episode running for it; else lapsing after
+`ray_worker.LEASE_S`); a worker ends itself once idle for `--keep-warm` seconds. A driver claims the
 free workers, creates the missing ones, and polls for workers another driver gives back.
 
 One episode in flight per worker: the driver's deadline (the episode's timeout plus
@@ -43,6 +44,7 @@ class WarmPool:
     def __init__(self, ray: Any, timeout: float | None, idle_s: float) -> None:
         self.ray, self.timeout, self.idle_s = ray, timeout, idle_s
         self.token = uuid.uuid4().hex
+        self.life = [ray.put(self.token)]  # owned here: a worker sees this driver die
         self.fingerprint = code_fingerprint()
         self.prefix = f"coord-worker-{self.fingerprint}-"
         # no CPU reserved: an idle warm worker must not hold back other work on the cluster;
@@ -88,7 +90,7 @@ class WarmPool:
             handle = self.ray.get_actor(name, namespace=NAMESPACE)
         except ValueError:  # gone since it was listed
             return
-        self.asked[handle.claim.remote(self.token, self.idle_s)] = (name, handle)
+        self.asked[handle.claim.remote(self.token, self.idle_s, self.life)] = (name, handle)
 
     def _create(self, name: str, node_id: str) -> None:
         from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
@@ -101,7 +103,7 @@ class WarmPool:
         except ValueError:  # another driver created it just now (or its name is not free yet)
             self._claim(name)
             return
-        self.asked[handle.claim.remote(self.token, self.idle_s)] = (name, handle)
+        self.asked[handle.claim.remote(self.token, self.idle_s, self.life)] = (name, handle)
         self.created += 1
 
     def release(self) -> None:

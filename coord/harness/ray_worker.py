@@ -106,59 +106,89 @@ class Lease:
 
 
 class WarmWorker:
-    """A Ray actor (detached, one CPU) that keeps coord imported and numba's kernels loaded
-    between sweeps. One driver at a time holds it (`Lease`): `claim` and `episode` take the
-    lease, `release` gives it back. It ends itself once idle for `idle_s` (the last claim's), or `GRACE_S` past an
-    episode's timeout (an episode stuck where the watchdog cannot reach, its driver gone).
-    Its methods run in the actor's main thread, so `run_task`'s watchdog works here."""
+    """A Ray actor (detached, no CPU reserved) that keeps coord imported and numba's kernels
+    loaded between sweeps. One driver at a time holds it (`Lease`): `claim` and `episode` take
+    the lease, `release` gives it back. The holder's `life` (an object the driver owns) tells
+    when the driver is gone: the lease is given back at once, and an episode still running for
+    it ends with this worker. It also ends itself once idle for `idle_s` (the last claim's), or
+    2 `GRACE_S` past an episode's timeout (stuck where the watchdog cannot reach). Its methods
+    run in the actor's main thread, so `run_task`'s watchdog works here."""
 
     def __init__(self, token: str, fingerprint: str, idle_s: float) -> None:
         prime()
+        self.lock = threading.Lock()  # the lease and the holder, shared with `_watch`
         self.lease = Lease()
         self.lease.take(token)
+        self.life: tuple[str, Any] | None = None  # (holder, an object the holder owns)
         self.expected, self.fingerprint = fingerprint, code_fingerprint()
         self.idle_s = idle_s
         self.last = time.monotonic()
         self.stop_at = math.inf  # while an episode runs: when this worker ends itself
         threading.Thread(target=self._watch, name="coord-warm-watch", daemon=True).start()
 
-    def claim(self, token: str, idle_s: float) -> bool:
-        """Hold this worker for `token`; once given back, it waits `idle_s` for the next."""
-        self.last = time.monotonic()
-        if not self.lease.take(token):
-            return False
-        self.idle_s = idle_s
-        return True
+    def claim(self, token: str, idle_s: float, life: list[Any]) -> bool:
+        """Hold this worker for `token` (alive while `life[0]` is); once given back, it
+        waits `idle_s` for the next driver."""
+        with self.lock:
+            self.last = time.monotonic()
+            if not self.lease.take(token):
+                return False
+            self.idle_s, self.life = idle_s, (token, life[0])
+            return True
 
     def release(self, token: str) -> None:
-        self.last = time.monotonic()
-        self.lease.give_back(token)
+        with self.lock:
+            self.last = time.monotonic()
+            self.lease.give_back(token)
+            if self.life is not None and self.life[0] == token:
+                self.life = None
 
     def episode(self, token: str, task: Any, timeout: float | None) -> dict[str, Any] | None:
         """The episode's record, or None if another driver holds this worker."""
-        if not self.lease.take(token):
-            return None
-        if self.fingerprint != self.expected:
-            from coord.harness.executors import FAILED, failure
-
-            return failure(FAILED, f"coord on this Ray node differs from the driver's (code "
-                           f"fingerprint {self.fingerprint} != {self.expected})")
-        start = time.monotonic()
-        self.stop_at = math.inf if timeout is None else start + timeout + 2 * GRACE_S
+        with self.lock:
+            if not self.lease.take(token):
+                return None
+            self.stop_at = math.inf if timeout is None else (time.monotonic() + timeout
+                                                             + 2 * GRACE_S)
         try:
+            if self.fingerprint != self.expected:
+                from coord.harness.executors import FAILED, failure
+
+                return failure(FAILED, f"coord on this Ray node differs from the driver's "
+                               f"(code fingerprint {self.fingerprint} != {self.expected})")
             return episode(task, timeout)
         finally:
-            self.stop_at, self.last = math.inf, time.monotonic()
-            self.lease.take(token)
+            with self.lock:
+                self.stop_at, self.last = math.inf, time.monotonic()
+                self.lease.take(token)
 
     def _watch(self) -> None:
         import ray
 
         while True:
             time.sleep(0.5)
+            life = self.life
+            if life is not None and not _owner_alive(ray, life[1]):
+                with self.lock:
+                    if self.stop_at != math.inf:
+                        os._exit(1)  # an episode whose driver is gone: no one reads it
+                    self.lease.give_back(life[0])
+                    if self.life is life:
+                        self.life = None
             now = time.monotonic()
             if now > self.stop_at:
                 os._exit(1)  # stuck past the driver's own deadline: nothing else can stop it
             if self.stop_at == math.inf and now - self.last > self.idle_s:
                 ray.kill(ray.get_runtime_context().current_actor, no_restart=True)
                 return
+
+
+def _owner_alive(ray: Any, ref: Any) -> bool:
+    """Whether the process that owns the object `ref` is alive (Ray tells a borrower)."""
+    try:
+        ray.get(ref, timeout=10)
+    except ray.exceptions.GetTimeoutError:
+        return True
+    except ray.exceptions.RayError:  # OwnerDiedError, ObjectLostError
+        return False
+    return True
