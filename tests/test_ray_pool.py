@@ -61,6 +61,12 @@ def serial_records(capsys, exp: str, tmp_path: Path) -> list[dict]:
     return [untimed(r) for r in rows(db)]
 
 
+def solver_untimed(row: dict) -> dict:
+    """`row` without the solver's timings (a QP method's record)."""
+    solver = {k: v for k, v in row["record"]["solver"].items() if not k.endswith("_s")}
+    return {**row, "record": {**row["record"], "solver": solver}}
+
+
 def test_a_lease_is_one_drivers_until_it_lapses_or_is_given_back() -> None:
     now = [0.0]
     lease = Lease(clock=lambda: now[0])
@@ -198,6 +204,38 @@ def test_a_killed_driver_then_a_rerun_store_every_episode_once(tmp_path: Path, c
     sweep(capsys, exp, db, head)
     assert raw_count(db) == (runs, runs)
     assert len(workers(head)) == 2
+
+
+def test_a_warm_worker_whose_code_changed_on_disk_serves_no_driver(tmp_path: Path, capsys,
+                                                                     head: str) -> None:
+    """A worker imports coord from the directory of the driver that started it, some modules
+    only at their first use: once that code changes, a driver of the old code (the same
+    fingerprint, run from elsewhere) must not get its records from the new one."""
+    import coord
+
+    copies = {}
+    for side in ("a", "b"):  # the same code in two places: one fingerprint
+        copies[side] = tmp_path / side
+        shutil.copytree(Path(coord.__file__).parent, copies[side] / "coord")
+        (copies[side] / "coord" / "copy_marker.py").write_text("# a copy of the code\n")
+
+    def driver(side: str, exp: str) -> None:
+        env = {**ENV, "PYTHONPATH": str(copies[side])}
+        done = subprocess.run([sys.executable, "-m", "coord.cli", "sweep", exp, "--db",
+                               str(tmp_path / f"{side}.db"), "--no-table", "--executor", "ray",
+                               "--address", head], env=env, cwd=copies[side], timeout=300,
+                              capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr
+
+    driver("a", write_experiment(tmp_path, name="starter", runs=1))  # workers import a's code
+    walls = copies["a"] / "coord" / "controllers" / "qp" / "constraints" / "walls.py"
+    walls.write_text(walls.read_text() + "\nraise RuntimeError('the edited code ran')\n")
+    exp = write_experiment(tmp_path, name="lazy", runs=1, t_max="[1.0]",
+                           methods='["vpfm_qp"]')
+    driver("b", exp)  # b's code is the old code of a: its fingerprint names a's workers
+    got = [solver_untimed(untimed(r)) for r in rows(tmp_path / "b.db")]
+    assert all(r["outcome"] != "failed" for r in got), got
+    assert got == [solver_untimed(r) for r in serial_records(capsys, exp, tmp_path)]
 
 
 def test_idle_warm_workers_end_themselves(tmp_path: Path, capsys, head: str) -> None:

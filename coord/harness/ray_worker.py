@@ -120,12 +120,20 @@ class WarmWorker:
         self.idle_s = idle_s
         self.last = time.monotonic()
         self.stop_at = math.inf  # while an episode runs: when this worker ends itself
+        self.stale = False  # the code on disk changed: end now
         threading.Thread(target=self._watch, name="coord-warm-watch", daemon=True).start()
+
+    def _current(self) -> bool:
+        """Whether the code on disk is still the code this worker started with: a module it
+        has not imported yet is read from there. If not, the worker ends itself."""
+        if code_fingerprint() != self.fingerprint:
+            self.stale = True  # the watch thread ends this worker
+        return not self.stale
 
     def claim(self, token: str, idle_s: float) -> bool:
         """Hold this worker for `token`; once given back, it waits `idle_s` for the next."""
         self.last = time.monotonic()
-        if not self.lease.take(token):
+        if not self._current() or not self.lease.take(token):
             return False
         self.idle_s = idle_s
         return True
@@ -135,8 +143,9 @@ class WarmWorker:
         self.lease.give_back(token)
 
     def episode(self, token: str, task: Any, timeout: float | None) -> dict[str, Any] | None:
-        """The episode's record, or None if another driver holds this worker."""
-        if not self.lease.take(token):
+        """The episode's record, or None if another driver holds this worker or its code
+        changed on disk (run the episode elsewhere)."""
+        if not self.lease.take(token) or not self._current():
             return None
         if self.fingerprint != self.expected:
             from coord.harness.executors import FAILED, failure
@@ -159,6 +168,6 @@ class WarmWorker:
             now = time.monotonic()
             if now > self.stop_at:
                 os._exit(1)  # stuck past the driver's own deadline: nothing else can stop it
-            if self.stop_at == math.inf and now - self.last > self.idle_s:
+            if self.stop_at == math.inf and (self.stale or now - self.last > self.idle_s):
                 ray.kill(ray.get_runtime_context().current_actor, no_restart=True)
                 return
