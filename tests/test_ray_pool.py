@@ -3,6 +3,7 @@ records, leases, timeouts, lost workers, a killed driver, idle exit and the code
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import shutil
 import signal
@@ -18,7 +19,8 @@ from test_sweep import raw_count, rows, untimed, write_experiment
 
 from coord import cli
 from coord.harness import ray_pool
-from coord.harness.ray_worker import Lease, code_fingerprint
+from coord.harness.executors import run_task
+from coord.harness.ray_worker import LEASE_S, Lease, code_fingerprint
 
 ray = pytest.importorskip("ray")
 ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
@@ -236,6 +238,56 @@ def test_a_warm_worker_whose_code_changed_on_disk_serves_no_driver(tmp_path: Pat
     got = [solver_untimed(untimed(r)) for r in rows(tmp_path / "b.db")]
     assert all(r["outcome"] != "failed" for r in got), got
     assert got == [solver_untimed(r) for r in serial_records(capsys, exp, tmp_path)]
+
+
+def tasks_of(exp: str) -> list:
+    """The resolved episodes of the experiment file `exp`."""
+    from coord.harness.episodes import resolve
+    from coord.harness.sweep import jobs, load_experiment
+
+    return [resolve(job) for job in jobs(*load_experiment(exp))]
+
+
+def settle(pool: ray_pool.WarmPool) -> None:
+    """Wait for the pool's claims and creations to be answered."""
+    pool.open()
+    while pool.asked:
+        ready, _ = ray.wait(list(pool.asked), num_returns=1, timeout=60)
+        for ref in ready:
+            pool._answered(ref)
+
+
+@pytest.mark.slow
+def test_a_driver_blocked_past_its_leases_records_no_timeout_for_an_episode_it_never_ran(
+        tmp_path: Path, head: str, monkeypatch) -> None:
+    """Driver a holds idle workers and blocks (the store waits for a lock) until its leases
+    lapse; driver b, whose episodes run longer than a's timeout, takes them. a's next episode
+    must not wait behind b's and be recorded as a timeout (the worker killed under b's)."""
+    monkeypatch.setattr(ray_pool, "GRACE_S", 0.0)  # a's deadline: its timeout
+    short = tasks_of(write_experiment(tmp_path, name="short", runs=1, t_max="[1.0]"))
+    long = tasks_of(write_experiment(tmp_path, name="long", runs=2, t_max="[600.0]"))
+    long = [dataclasses.replace(t, scenario=dataclasses.replace(  # 3-4 s each
+        t.scenario, circle_radius=40.0, dt=0.02)) for t in long]
+    ray.init(address=head, log_to_driver=False)
+    try:
+        a = ray_pool.WarmPool(ray, timeout=1.0, idle_s=60.0)
+        settle(a)
+        assert len(a.free) == 2
+        time.sleep(LEASE_S + 0.5)  # a blocked: its leases lapse
+        b = ray_pool.WarmPool(ray, timeout=60.0, idle_s=60.0)
+        settle(b)
+        assert len(b.free) == 2
+        for task in long:
+            b._submit(task, 0)
+        b_refs = list(b.busy)
+        got = list(a.run(short))  # a's worker is b's now: a waits for one
+        serial = run_task(short[0], None)["outcome"]
+        assert serial != "timeout" and [r["outcome"] for _, r in got] == [serial], got
+        assert [r["outcome"] for r in ray.get(b_refs)] == ["converged"] * 2  # not killed
+        b.release()
+        a.release()
+    finally:
+        ray.shutdown()
 
 
 def test_idle_warm_workers_end_themselves(tmp_path: Path, capsys, head: str) -> None:

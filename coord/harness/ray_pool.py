@@ -26,7 +26,7 @@ from collections.abc import Iterable, Iterator
 from typing import TYPE_CHECKING, Any
 
 from coord.harness.executors import FAILED, GRACE_S, TIMEOUT, failure
-from coord.harness.ray_worker import WarmWorker, code_fingerprint
+from coord.harness.ray_worker import LEASE_S, WarmWorker, code_fingerprint
 
 if TYPE_CHECKING:
     from coord.harness.episodes import Task
@@ -48,9 +48,10 @@ class WarmPool:
         # no CPU reserved: an idle warm worker must not hold back other work on the cluster;
         # the pool keeps one worker per CPU of each node and runs one episode on each
         self.actor = ray.remote(num_cpus=0, max_restarts=0, max_task_retries=0)(WarmWorker)
-        self.free: dict[str, Any] = {}                     # held by us, idle
-        self.asked: dict[Any, tuple[str, Any]] = {}       # claim or creation replies due
-        self.busy: dict[Any, tuple[str, Any, Task, float, int]] = {}
+        # a worker's lease lasts LEASE_S from its last call; when that was sent bounds it
+        self.free: dict[str, tuple[Any, float]] = {}      # held by us, idle: (handle, sent)
+        self.asked: dict[Any, tuple[str, Any, float]] = {}  # claim or creation replies due
+        self.busy: dict[Any, tuple[str, Any, Task, float, int, float]] = {}
         self.checked = -1e9
         self.created = 0  # workers this driver started
 
@@ -60,7 +61,7 @@ class WarmPool:
         self._refresh()
 
     def _held(self) -> set[str]:
-        return {*self.free, *(n for n, _ in self.asked.values()),
+        return {*self.free, *(a[0] for a in self.asked.values()),
                 *(b[0] for b in self.busy.values())}
 
     def _refresh(self) -> None:
@@ -88,7 +89,21 @@ class WarmPool:
             handle = self.ray.get_actor(name, namespace=NAMESPACE)
         except ValueError:  # gone since it was listed
             return
-        self.asked[handle.claim.remote(self.token, self.idle_s)] = (name, handle)
+        self._ask(name, handle)
+
+    def _ask(self, name: str, handle: Any) -> None:
+        self.asked[handle.claim.remote(self.token, self.idle_s)] = (name, handle,
+                                                                     time.monotonic())
+
+    def _reclaim(self) -> None:
+        """Claim again the free workers whose lease may have lapsed (this driver blocked, e.g.
+        by the store): another driver may have taken one, and an episode sent to it would
+        wait behind that driver's, past its own deadline."""
+        now = time.monotonic()
+        for name, (handle, sent) in list(self.free.items()):
+            if now - sent > LEASE_S / 2:
+                del self.free[name]
+                self._ask(name, handle)
 
     def _create(self, name: str, node_id: str) -> None:
         from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
@@ -101,16 +116,16 @@ class WarmPool:
         except ValueError:  # another driver created it just now (or its name is not free yet)
             self._claim(name)
             return
-        self.asked[handle.claim.remote(self.token, self.idle_s)] = (name, handle)
+        self._ask(name, handle)
         self.created += 1
 
     def release(self) -> None:
         """Give back every worker held (they stay warm for the next driver)."""
         for ref in self.busy:
             self.ray.cancel(ref)  # the episode is interrupted, the worker stays
-        for _, handle in self.asked.values():  # answered later: given back at once
+        for _, handle, _ in self.asked.values():  # answered later: given back at once
             handle.release.remote(self.token)
-        held = [*self.free.values(), *(b[1] for b in self.busy.values())]
+        held = [*(f[0] for f in self.free.values()), *(b[1] for b in self.busy.values())]
         refs = [handle.release.remote(self.token) for handle in held]
         if refs:  # sent before the driver disconnects
             self.ray.wait(refs, num_returns=len(refs), timeout=2.0)
@@ -128,6 +143,7 @@ class WarmPool:
                 if (time.monotonic() - self.checked > REFRESH_S
                         and (todo or not exhausted)):
                     self._refresh()
+                self._reclaim()
                 while self.free and (todo or not exhausted):
                     item = todo.popleft() if todo else self._next(source)
                     if item is None:
@@ -160,24 +176,24 @@ class WarmPool:
         return None if task is None else (task, 0)
 
     def _submit(self, task: Task, tries: int) -> None:
-        name, handle = self.free.popitem()
-        deadline = (float("inf") if self.timeout is None
-                    else time.monotonic() + self.timeout + GRACE_S)
+        name, (handle, _) = self.free.popitem()
+        sent = time.monotonic()
+        deadline = float("inf") if self.timeout is None else sent + self.timeout + GRACE_S
         ref = handle.episode.remote(self.token, task, self.timeout)
-        self.busy[ref] = (name, handle, task, deadline, tries)
+        self.busy[ref] = (name, handle, task, deadline, tries, sent)
 
     def _answered(self, ref: Any) -> None:
-        name, handle = self.asked.pop(ref)
+        name, handle, sent = self.asked.pop(ref)
         try:
             if self.ray.get(ref):
-                self.free[name] = handle
+                self.free[name] = (handle, sent)
         except Exception:  # noqa: BLE001,S110 - a worker gone or never placed: not ours
             pass
 
     def _finished(self, ref: Any, todo: deque[tuple[Task, int]]
                   ) -> Iterator[tuple[Task, dict[str, Any]]]:
         ray = self.ray
-        name, handle, task, _, tries = self.busy.pop(ref)
+        name, handle, task, _, tries, sent = self.busy.pop(ref)
         try:
             record = ray.get(ref)
         except ray.exceptions.RayActorError as exc:  # the worker died under its episode
@@ -192,12 +208,12 @@ class WarmPool:
         if record is None:  # our lease lapsed and another driver took the worker
             todo.appendleft((task, tries))
             return
-        self.free[name] = handle
+        self.free[name] = (handle, sent)
         yield task, record
 
     def _overdue(self) -> Iterator[tuple[Task, dict[str, Any]]]:
         now = time.monotonic()
-        for ref, (_, handle, task, deadline, _) in list(self.busy.items()):
+        for ref, (_, handle, task, deadline, _, _) in list(self.busy.items()):
             if now > deadline:
                 del self.busy[ref]
                 self.ray.kill(handle, no_restart=True)
