@@ -41,9 +41,14 @@ def workers(address: str) -> dict[str, int]:
         names = [a["name"] for a in ray.util.list_named_actors(all_namespaces=True)
                  if a.get("namespace") == ray_pool.NAMESPACE
                  and a["name"].startswith(f"coord-worker-{code_fingerprint()}-")]
-        handles = [ray.get_actor(n, namespace=ray_pool.NAMESPACE) for n in names]
-        pids = ray.get([h.__ray_call__.remote(lambda self: os.getpid()) for h in handles])
-        return dict(zip(names, pids, strict=True))
+        found = {}
+        for name in names:  # a worker ending itself now is not one
+            try:
+                handle = ray.get_actor(name, namespace=ray_pool.NAMESPACE)
+                found[name] = ray.get(handle.__ray_call__.remote(lambda self: os.getpid()))
+            except (ValueError, ray.exceptions.RayActorError):
+                continue
+        return found
     finally:
         ray.shutdown()
 
@@ -286,6 +291,21 @@ def test_a_driver_blocked_past_its_leases_records_no_timeout_for_an_episode_it_n
         assert [r["outcome"] for r in ray.get(b_refs)] == ["converged"] * 2  # not killed
         b.release()
         a.release()
+    finally:
+        ray.shutdown()
+
+
+def test_a_warm_worker_held_by_a_driver_does_not_end_itself_when_idle(head: str) -> None:
+    ray.init(address=head, log_to_driver=False)
+    try:
+        pool = ray_pool.WarmPool(ray, timeout=10.0, idle_s=0.2)
+        settle(pool)
+        assert len(pool.free) == 2
+        time.sleep(2.0)  # idle far past idle_s, but held (the lease lasts LEASE_S)
+        handles = [handle for handle, _ in pool.free.values()]
+        assert len(set(ray.get([h.__ray_call__.remote(lambda self: os.getpid())
+                                for h in handles], timeout=30))) == 2
+        pool.release()
     finally:
         ray.shutdown()
 

@@ -104,12 +104,15 @@ class Lease:
         if self.holder == token:
             self.holder, self.until = None, -math.inf
 
+    def held(self) -> bool:
+        return self.holder is not None and self.clock() < self.until
+
 
 class WarmWorker:
     """A Ray actor (detached, one CPU) that keeps coord imported and numba's kernels loaded
     between sweeps. One driver at a time holds it (`Lease`): `claim` and `episode` take the
-    lease, `release` gives it back. It ends itself once idle for `idle_s` (the last claim's), or `GRACE_S` past an
-    episode's timeout (an episode stuck where the watchdog cannot reach, its driver gone).
+    lease, `release` gives it back. It ends itself once idle for `idle_s` (the last claim's)
+    and held by no driver, or `GRACE_S` past an episode's timeout (an episode stuck where the watchdog cannot reach, its driver gone).
     Its methods run in the actor's main thread, so `run_task`'s watchdog works here."""
 
     def __init__(self, token: str, fingerprint: str, idle_s: float) -> None:
@@ -121,6 +124,8 @@ class WarmWorker:
         self.last = time.monotonic()
         self.stop_at = math.inf  # while an episode runs: when this worker ends itself
         self.stale = False  # the code on disk changed: end now
+        self.ending = False  # the watch thread decided to end this worker
+        self.lock = threading.Lock()  # that decision against a claim or an episode starting
         threading.Thread(target=self._watch, name="coord-warm-watch", daemon=True).start()
 
     def _current(self) -> bool:
@@ -133,10 +138,19 @@ class WarmWorker:
     def claim(self, token: str, idle_s: float) -> bool:
         """Hold this worker for `token`; once given back, it waits `idle_s` for the next."""
         self.last = time.monotonic()
-        if not self._current() or not self.lease.take(token):
+        if not self._current() or not self._take(token):
             return False
         self.idle_s = idle_s
         return True
+
+    def _take(self, token: str, timeout: float | None = None, start: bool = False) -> bool:
+        with self.lock:
+            if self.ending or not self.lease.take(token):
+                return False
+            if start:  # an episode: not idle until it ends
+                self.stop_at = (math.inf if timeout is None
+                                else time.monotonic() + timeout + 2 * GRACE_S)
+            return True
 
     def release(self, token: str) -> None:
         self.last = time.monotonic()
@@ -145,20 +159,19 @@ class WarmWorker:
     def episode(self, token: str, task: Any, timeout: float | None) -> dict[str, Any] | None:
         """The episode's record, or None if another driver holds this worker or its code
         changed on disk (run the episode elsewhere)."""
-        if not self.lease.take(token) or not self._current():
+        if not self._current() or not self._take(token, timeout, start=True):
             return None
-        if self.fingerprint != self.expected:
-            from coord.harness.executors import FAILED, failure
-
-            return failure(FAILED, f"coord on this Ray node differs from the driver's (code "
-                           f"fingerprint {self.fingerprint} != {self.expected})")
-        start = time.monotonic()
-        self.stop_at = math.inf if timeout is None else start + timeout + 2 * GRACE_S
         try:
+            if self.fingerprint != self.expected:
+                from coord.harness.executors import FAILED, failure
+
+                return failure(FAILED, f"coord on this Ray node differs from the driver's "
+                               f"(code fingerprint {self.fingerprint} != {self.expected})")
             return episode(task, timeout)
         finally:
-            self.stop_at, self.last = math.inf, time.monotonic()
-            self.lease.take(token)
+            with self.lock:
+                self.lease.take(token)
+                self.stop_at, self.last = math.inf, time.monotonic()
 
     def _watch(self) -> None:
         import ray
@@ -168,6 +181,9 @@ class WarmWorker:
             now = time.monotonic()
             if now > self.stop_at:
                 os._exit(1)  # stuck past the driver's own deadline: nothing else can stop it
-            if self.stop_at == math.inf and (self.stale or now - self.last > self.idle_s):
+            with self.lock:  # idle: no episode running, no driver holding it
+                self.ending = self.stop_at == math.inf and (
+                    self.stale or (now - self.last > self.idle_s and not self.lease.held()))
+            if self.ending:
                 ray.kill(ray.get_runtime_context().current_actor, no_restart=True)
                 return
