@@ -310,6 +310,28 @@ def test_a_warm_worker_held_by_a_driver_does_not_end_itself_when_idle(head: str)
         ray.shutdown()
 
 
+def test_workers_lost_together_while_idle_cost_an_episode_one_try(tmp_path: Path, head: str,
+                                                                   monkeypatch) -> None:
+    """Workers lost together (a node removed) while idle: an episode must not use up its
+    tries on one dead worker after another and be stored as a failure."""
+    monkeypatch.setattr(ray_pool, "MAX_RETRIES", 2)
+    ray.init(address=head, log_to_driver=False)
+    try:
+        pool = ray_pool.WarmPool(ray, timeout=60.0, idle_s=60.0)
+        settle(pool)
+        assert len(pool.free) == 2
+        for handle, _ in pool.free.values():
+            os.kill(ray.get(handle.__ray_call__.remote(lambda self: os.getpid())),
+                    signal.SIGKILL)
+        time.sleep(1.0)
+        tasks = tasks_of(write_experiment(tmp_path, name="lostnode", runs=1))
+        got = list(pool.run(tasks))
+        assert [r["outcome"] for _, r in got] == [run_task(tasks[0], None)["outcome"]], got
+        pool.release()
+    finally:
+        ray.shutdown()
+
+
 def test_idle_warm_workers_end_themselves(tmp_path: Path, capsys, head: str) -> None:
     exp = write_experiment(tmp_path, name="idle", runs=2)
     sweep(capsys, exp, tmp_path / "idle.db", head, "--keep-warm", "1")

@@ -197,6 +197,9 @@ class WarmPool:
         try:
             record = ray.get(ref)
         except ray.exceptions.RayActorError as exc:  # the worker died under its episode
+            for other, (held, _) in list(self.free.items()):  # its node may be gone: those
+                del self.free[other]                           # lost too answer no claim
+                self._ask(other, held)
             if tries + 1 < MAX_RETRIES:
                 todo.append((task, tries + 1))
                 return
