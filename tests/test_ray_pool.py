@@ -332,6 +332,27 @@ def test_workers_lost_together_while_idle_cost_an_episode_one_try(tmp_path: Path
         ray.shutdown()
 
 
+def test_an_episode_done_in_time_is_not_a_timeout_when_the_driver_looks_late(
+        tmp_path: Path, head: str, monkeypatch) -> None:
+    """Two episodes end in time while the driver stores the first (blocked past the second's
+    deadline): the second's record must be its own, not a timeout."""
+    monkeypatch.setattr(ray_pool, "GRACE_S", 0.0)  # the driver's deadline: the timeout
+    tasks = tasks_of(write_experiment(tmp_path, name="late", runs=2, t_max="[1.0]"))
+    ray.init(address=head, log_to_driver=False)
+    try:
+        pool = ray_pool.WarmPool(ray, timeout=2.0, idle_s=60.0)
+        settle(pool)
+        assert len(pool.free) == 2
+        got = []
+        for task, record in pool.run(tasks):
+            got.append(record["outcome"])
+            time.sleep(3.0)  # storing it takes longer than the timeout
+        assert sorted(got) == sorted(run_task(t, None)["outcome"] for t in tasks)
+        pool.release()
+    finally:
+        ray.shutdown()
+
+
 def test_idle_warm_workers_end_themselves(tmp_path: Path, capsys, head: str) -> None:
     exp = write_experiment(tmp_path, name="idle", runs=2)
     sweep(capsys, exp, tmp_path / "idle.db", head, "--keep-warm", "1")

@@ -217,7 +217,8 @@ class WarmPool:
     def _overdue(self) -> Iterator[tuple[Task, dict[str, Any]]]:
         now = time.monotonic()
         for ref, (_, handle, task, deadline, _, _) in list(self.busy.items()):
-            if now > deadline:
+            # one that ended in time while the driver was busy (storing a record) is read next
+            if now > deadline and not self.ray.wait([ref], timeout=0)[0]:
                 del self.busy[ref]
                 self.ray.kill(handle, no_restart=True)
                 yield task, failure(TIMEOUT, f"episode exceeded the timeout of "
