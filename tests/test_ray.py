@@ -67,6 +67,23 @@ def test_ray_timeout_is_recorded_and_the_sweep_goes_on(tmp_path: Path, capsys,
     assert [r["outcome"] for r in rows(db)] == ["timeout", "timeout"]
 
 
+def test_an_episode_done_in_time_is_not_a_timeout_when_the_driver_looks_late(
+        tmp_path: Path, local_ray, monkeypatch) -> None:
+    """Two episodes end in time while the driver stores the first (blocked past the second's
+    deadline): the second's record must be its own, not a timeout."""
+    from coord.harness import executors_ray
+    from coord.harness.executors import run_task
+    from test_ray_pool import tasks_of
+
+    monkeypatch.setattr(executors_ray, "GRACE_S", 0.0)  # the driver's deadline: the timeout
+    tasks = tasks_of(write_experiment(tmp_path, name="late", runs=2, t_max="[1.0]"))
+    got = []
+    for _, record in executors_ray.RayExecutor(timeout=2.0).run(tasks):
+        got.append(record["outcome"])
+        time.sleep(3.0)  # storing it takes longer than the timeout
+    assert sorted(got) == sorted(run_task(t, None)["outcome"] for t in tasks)
+
+
 def test_killed_ray_sweep_resumes_with_every_episode_once(tmp_path: Path, capsys,
                                                           local_ray) -> None:
     runs = 24

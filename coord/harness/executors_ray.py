@@ -242,7 +242,8 @@ class RayExecutor:
                     yield task, record
                 now = time.monotonic()
                 for ref, (task, deadline) in list(running.items()):
-                    if now > deadline:
+                    # one that ended in time while the driver was busy is read next
+                    if now > deadline and not ray.wait([ref], timeout=0)[0]:
                         ray.cancel(ref, force=True)
                         del running[ref]
                         yield task, failure(TIMEOUT, f"episode exceeded the timeout of "
