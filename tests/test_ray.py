@@ -71,9 +71,10 @@ def test_an_episode_done_in_time_is_not_a_timeout_when_the_driver_looks_late(
         tmp_path: Path, local_ray, monkeypatch) -> None:
     """Two episodes end in time while the driver stores the first (blocked past the second's
     deadline): the second's record must be its own, not a timeout."""
+    from test_ray_pool import tasks_of
+
     from coord.harness import executors_ray
     from coord.harness.executors import run_task
-    from test_ray_pool import tasks_of
 
     monkeypatch.setattr(executors_ray, "GRACE_S", 0.0)  # the driver's deadline: the timeout
     tasks = tasks_of(write_experiment(tmp_path, name="late", runs=2, t_max="[1.0]"))

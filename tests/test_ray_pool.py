@@ -230,7 +230,7 @@ def test_a_warm_worker_whose_code_changed_on_disk_serves_no_driver(tmp_path: Pat
         env = {**ENV, "PYTHONPATH": str(copies[side])}
         done = subprocess.run([sys.executable, "-m", "coord.cli", "sweep", exp, "--db",
                                str(tmp_path / f"{side}.db"), "--no-table", "--executor", "ray",
-                               "--address", head], env=env, cwd=copies[side], timeout=300,
+                               "--address", head], env=env, cwd=copies[side], timeout=300, check=False,
                               capture_output=True, text=True)
         assert done.returncode == 0, done.stderr
 
