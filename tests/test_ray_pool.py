@@ -3,6 +3,7 @@ records, leases, timeouts, lost workers, a killed driver, idle exit and the code
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import shutil
 import signal
@@ -18,7 +19,8 @@ from test_sweep import raw_count, rows, untimed, write_experiment
 
 from coord import cli
 from coord.harness import ray_pool
-from coord.harness.ray_worker import Lease, code_fingerprint
+from coord.harness.executors import run_task
+from coord.harness.warm_worker import LEASE_S, Lease, code_fingerprint
 
 ray = pytest.importorskip("ray")
 ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
@@ -30,6 +32,11 @@ def head():
         ray.shutdown()
     with running_head(env={"OPENBLAS_NUM_THREADS": "2"}) as address:
         yield address
+        ray.init(address=address, log_to_driver=False)  # the head stops at once without them
+        for actor in ray.util.list_named_actors(all_namespaces=True):
+            if actor.get("namespace") == ray_pool.NAMESPACE:
+                ray.kill(ray.get_actor(actor["name"], namespace=ray_pool.NAMESPACE))
+        ray.shutdown()
 
 
 def workers(address: str) -> dict[str, int]:
@@ -39,9 +46,14 @@ def workers(address: str) -> dict[str, int]:
         names = [a["name"] for a in ray.util.list_named_actors(all_namespaces=True)
                  if a.get("namespace") == ray_pool.NAMESPACE
                  and a["name"].startswith(f"coord-worker-{code_fingerprint()}-")]
-        handles = [ray.get_actor(n, namespace=ray_pool.NAMESPACE) for n in names]
-        pids = ray.get([h.__ray_call__.remote(lambda self: os.getpid()) for h in handles])
-        return dict(zip(names, pids, strict=True))
+        found = {}
+        for name in names:  # a worker ending itself now is not one
+            try:
+                handle = ray.get_actor(name, namespace=ray_pool.NAMESPACE)
+                found[name] = ray.get(handle.__ray_call__.remote(lambda self: os.getpid()))
+            except (ValueError, ray.exceptions.RayActorError):
+                continue
+        return found
     finally:
         ray.shutdown()
 
@@ -59,6 +71,12 @@ def serial_records(capsys, exp: str, tmp_path: Path) -> list[dict]:
     assert cli.main(["sweep", exp, "--db", str(db), "--no-table"]) == 0
     capsys.readouterr()
     return [untimed(r) for r in rows(db)]
+
+
+def solver_untimed(row: dict) -> dict:
+    """`row` without the solver's timings (a QP method's record)."""
+    solver = {k: v for k, v in row["record"]["solver"].items() if not k.endswith("_s")}
+    return {**row, "record": {**row["record"], "solver": solver}}
 
 
 def test_a_lease_is_one_drivers_until_it_lapses_or_is_given_back() -> None:
@@ -198,6 +216,146 @@ def test_a_killed_driver_then_a_rerun_store_every_episode_once(tmp_path: Path, c
     sweep(capsys, exp, db, head)
     assert raw_count(db) == (runs, runs)
     assert len(workers(head)) == 2
+
+
+def test_a_warm_worker_whose_code_changed_on_disk_serves_no_driver(tmp_path: Path, capsys,
+                                                                     head: str) -> None:
+    """A worker imports coord from the directory of the driver that started it, some modules
+    only at their first use: once that code changes, a driver of the old code (the same
+    fingerprint, run from elsewhere) must not get its records from the new one."""
+    import coord
+
+    copies = {}
+    for side in ("a", "b"):  # the same code in two places: one fingerprint
+        copies[side] = tmp_path / side
+        shutil.copytree(Path(coord.__file__).parent, copies[side] / "coord")
+        (copies[side] / "coord" / "copy_marker.py").write_text("# a copy of the code\n")
+
+    def driver(side: str, exp: str) -> None:
+        env = {**ENV, "PYTHONPATH": str(copies[side])}
+        done = subprocess.run([sys.executable, "-m", "coord.cli", "sweep", exp, "--db",
+                               str(tmp_path / f"{side}.db"), "--no-table", "--executor", "ray",
+                               "--address", head], env=env, cwd=copies[side], timeout=300, check=False,
+                              capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr
+
+    driver("a", write_experiment(tmp_path, name="starter", runs=1))  # workers import a's code
+    walls = copies["a"] / "coord" / "controllers" / "qp" / "constraints" / "walls.py"
+    walls.write_text(walls.read_text() + "\nraise RuntimeError('the edited code ran')\n")
+    exp = write_experiment(tmp_path, name="lazy", runs=1, t_max="[1.0]",
+                           methods='["vpfm_qp"]')
+    driver("b", exp)  # b's code is the old code of a: its fingerprint names a's workers
+    got = [solver_untimed(untimed(r)) for r in rows(tmp_path / "b.db")]
+    assert all(r["outcome"] != "failed" for r in got), got
+    assert got == [solver_untimed(r) for r in serial_records(capsys, exp, tmp_path)]
+
+
+def tasks_of(exp: str) -> list:
+    """The resolved episodes of the experiment file `exp`."""
+    from coord.harness.episodes import resolve
+    from coord.harness.sweep import jobs, load_experiment
+
+    return [resolve(job) for job in jobs(*load_experiment(exp))]
+
+
+def settle(pool: ray_pool.WarmPool) -> None:
+    """Wait for the pool's claims and creations to be answered."""
+    pool.open()
+    while pool.asked:
+        ready, _ = ray.wait(list(pool.asked), num_returns=1, timeout=60)
+        for ref in ready:
+            pool._answered(ref)
+
+
+@pytest.mark.slow
+def test_a_driver_blocked_past_its_leases_records_no_timeout_for_an_episode_it_never_ran(
+        tmp_path: Path, head: str, monkeypatch) -> None:
+    """Driver a holds idle workers and blocks (the store waits for a lock) until its leases
+    lapse; driver b, whose episodes run longer than a's timeout, takes them. a's next episode
+    must not wait behind b's and be recorded as a timeout (the worker killed under b's)."""
+    monkeypatch.setattr(ray_pool, "GRACE_S", 0.0)  # a's deadline: its timeout
+    short = tasks_of(write_experiment(tmp_path, name="short", runs=1, t_max="[1.0]"))
+    long = tasks_of(write_experiment(tmp_path, name="long", runs=2, t_max="[600.0]"))
+    long = [dataclasses.replace(t, scenario=dataclasses.replace(  # 3-4 s each
+        t.scenario, circle_radius=40.0, dt=0.02)) for t in long]
+    ray.init(address=head, log_to_driver=False)
+    try:
+        a = ray_pool.WarmPool(ray, timeout=1.0, idle_s=60.0)
+        settle(a)
+        assert len(a.free) == 2
+        time.sleep(LEASE_S + 0.5)  # a blocked: its leases lapse
+        b = ray_pool.WarmPool(ray, timeout=60.0, idle_s=60.0)
+        settle(b)
+        assert len(b.free) == 2
+        for task in long:
+            b._submit(task, 0)
+        b_refs = list(b.busy)
+        got = list(a.run(short))  # a's worker is b's now: a waits for one
+        serial = run_task(short[0], None)["outcome"]
+        assert serial != "timeout" and [r["outcome"] for _, r in got] == [serial], got
+        assert [r["outcome"] for r in ray.get(b_refs)] == ["converged"] * 2  # not killed
+        b.release()
+        a.release()
+    finally:
+        ray.shutdown()
+
+
+def test_a_warm_worker_held_by_a_driver_does_not_end_itself_when_idle(head: str) -> None:
+    ray.init(address=head, log_to_driver=False)
+    try:
+        pool = ray_pool.WarmPool(ray, timeout=10.0, idle_s=0.2)
+        settle(pool)
+        assert len(pool.free) == 2
+        time.sleep(2.0)  # idle far past idle_s, but held (the lease lasts LEASE_S)
+        handles = [handle for handle, _ in pool.free.values()]
+        assert len(set(ray.get([h.__ray_call__.remote(lambda self: os.getpid())
+                                for h in handles], timeout=30))) == 2
+        pool.release()
+    finally:
+        ray.shutdown()
+
+
+def test_workers_lost_together_while_idle_cost_an_episode_one_try(tmp_path: Path, head: str,
+                                                                   monkeypatch) -> None:
+    """Workers lost together (a node removed) while idle: an episode must not use up its
+    tries on one dead worker after another and be stored as a failure."""
+    monkeypatch.setattr(ray_pool, "MAX_RETRIES", 2)
+    ray.init(address=head, log_to_driver=False)
+    try:
+        pool = ray_pool.WarmPool(ray, timeout=60.0, idle_s=60.0)
+        settle(pool)
+        assert len(pool.free) == 2
+        for handle, _ in pool.free.values():
+            os.kill(ray.get(handle.__ray_call__.remote(lambda self: os.getpid())),
+                    signal.SIGKILL)
+        time.sleep(1.0)
+        tasks = tasks_of(write_experiment(tmp_path, name="lostnode", runs=1))
+        got = list(pool.run(tasks))
+        assert [r["outcome"] for _, r in got] == [run_task(tasks[0], None)["outcome"]], got
+        pool.release()
+    finally:
+        ray.shutdown()
+
+
+def test_an_episode_done_in_time_is_not_a_timeout_when_the_driver_looks_late(
+        tmp_path: Path, head: str, monkeypatch) -> None:
+    """Two episodes end in time while the driver stores the first (blocked past the second's
+    deadline): the second's record must be its own, not a timeout."""
+    monkeypatch.setattr(ray_pool, "GRACE_S", 0.0)  # the driver's deadline: the timeout
+    tasks = tasks_of(write_experiment(tmp_path, name="late", runs=2, t_max="[1.0]"))
+    ray.init(address=head, log_to_driver=False)
+    try:
+        pool = ray_pool.WarmPool(ray, timeout=2.0, idle_s=60.0)
+        settle(pool)
+        assert len(pool.free) == 2
+        got = []
+        for task, record in pool.run(tasks):
+            got.append(record["outcome"])
+            time.sleep(3.0)  # storing it takes longer than the timeout
+        assert sorted(got) == sorted(run_task(t, None)["outcome"] for t in tasks)
+        pool.release()
+    finally:
+        ray.shutdown()
 
 
 def cpu_seconds(pid: int) -> float:
