@@ -263,7 +263,7 @@ def test_vpfm_qp_with_the_user_lane_leaves_the_users_way_sideways_not_ahead_of_i
 def _lane_points(w, look_ahead=2.0):
     from coord.controllers.qp.constraints.user_lane import lane_rows
 
-    robot, d, e, p = lane_rows(w, look_ahead)
+    _robot, d, _e, p = lane_rows(w, look_ahead)
     return {tuple(np.round(q, 9)) for q in p}, d
 
 

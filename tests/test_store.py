@@ -208,7 +208,8 @@ def test_stores_opened_at_once_on_a_new_file_all_see_the_whole_schema(tmp_path: 
         path = tmp_path / f"race{attempt}.db"
         start, errors = threading.Barrier(6), []
 
-        def open_store(path: Path = path, start: threading.Barrier = start) -> None:
+        def open_store(path: Path = path, start: threading.Barrier = start,
+                       errors: list[str] = errors) -> None:
             start.wait()
             try:
                 with ResultStore(path, writable=True):
