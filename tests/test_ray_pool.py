@@ -412,3 +412,19 @@ def test_keep_warm_needs_a_cluster_and_a_number_of_seconds(tmp_path: Path, capsy
         rc = cli.main(["sweep", exp, "--db", str(tmp_path / "k.db"), *extra])
         err = capsys.readouterr().err
         assert rc == 2 and field in err and "Traceback" not in err, err
+
+
+def test_an_address_where_nothing_listens_is_refused_at_once(tmp_path: Path, capsys) -> None:
+    import socket
+
+    with socket.socket() as s:  # a port that was free a moment ago: nothing listens there
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    exp = write_experiment(tmp_path, runs=1)
+    start = time.monotonic()
+    rc = cli.main(["sweep", exp, "--db", str(tmp_path / "u.db"), "--executor", "ray",
+                   "--address", f"127.0.0.1:{port}"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--address" in err and "cannot reach Ray" in err, err
+    assert "Traceback" not in err and time.monotonic() - start < 30
+    assert not (tmp_path / "u.db").exists()  # refused before the store is opened

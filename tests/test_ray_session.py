@@ -88,6 +88,7 @@ def fake_ray(monkeypatch) -> FakeRay:
 
     monkeypatch.setattr(executors_ray, "_import_ray", lambda: fake)
     monkeypatch.setattr(executors_ray, "_stop_monitor_first", stop_monitor)
+    monkeypatch.setattr(executors_ray, "_reachable", lambda address: None)  # no cluster here
     monkeypatch.setattr(ray_worker, "PINNED", True)  # its tasks run here, after numpy loaded
     return fake
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import itertools
 import logging
+import socket
 import threading
 import time
 from collections.abc import Iterable, Iterator
@@ -40,6 +41,7 @@ if TYPE_CHECKING:
 MAX_RETRIES = 3
 QUEUED = 1  # tasks waiting per CPU, so a worker starts its next episode at once
 PRIME_WAIT_S = 120.0  # episodes are submitted after the priming tasks, or after this
+REACH_S = 5.0  # how long a cluster address may take to accept a connection
 __all__ = ["ENV", "MAX_RETRIES", "RayExecutor"]
 
 
@@ -103,6 +105,7 @@ class RayExecutor:
                 # joined before the driver's own imports, which would slow Ray's import
                 # (one GIL) and so the start of the workers that run beside them
                 self._ready.wait()
+                self._raise_error()  # an unreachable cluster: before any other work
 
     def prepare(self) -> None:
         """There are episodes to run: start (or join) Ray now, without waiting for it."""
@@ -132,6 +135,8 @@ class RayExecutor:
         self._stop.wait()
 
     def _init(self, ray: Any) -> None:
+        if self.address is not None:
+            _reachable(self.address)
         note = _NotMainThread()
         logging.getLogger("ray").addFilter(note)
         for handler in logging.getLogger("ray").handlers:
@@ -149,14 +154,18 @@ class RayExecutor:
     def _join(self) -> Any:
         self.prepare()
         self._ready.wait()
-        if self._error is not None:
-            error, self._error = self._error, None
-            self.close()
-            raise error
+        self._raise_error()
         if self._primes:  # workers started and coord imported: deadlines measure episodes
             self.ray.wait(self._primes, num_returns=len(self._primes), timeout=PRIME_WAIT_S)
             self._primes = []
         return self.ray
+
+    def _raise_error(self) -> None:
+        """Raise, here, what failed in the session's thread (the session ended first)."""
+        if self._error is not None:
+            error, self._error = self._error, None
+            self.close()
+            raise error
 
     def close(self) -> None:
         """End the session: stop a local Ray started here, or disconnect from a cluster."""
@@ -251,6 +260,19 @@ class RayExecutor:
         finally:
             for ref in [*running, *queued]:
                 ray.cancel(ref, force=True)
+
+
+def _reachable(address: str, timeout: float = REACH_S) -> None:
+    """Refuse a HOST:PORT where nothing listens at once (`ray.init` waits for a GCS there for
+    minutes); other forms (auto, ray://...) are left to Ray."""
+    host, sep, port = address.rpartition(":")
+    if not sep or not port.isdigit() or "//" in address:
+        return
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout).close()
+    except OSError as exc:
+        raise CoordError(f"cannot reach Ray at {address}: {exc.strerror or exc}",
+                         field="--address") from None
 
 
 def _stop_monitor_first(ray: Any) -> None:
