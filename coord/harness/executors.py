@@ -51,6 +51,12 @@ def failure(outcome: str, error: str) -> dict[str, Any]:
     return {"outcome": outcome, "error": error[-2000:]}
 
 
+def raised(what: str, exc: BaseException) -> dict[str, Any]:
+    """The failure record of an episode whose `what` raised `exc` (its first line)."""
+    text = str(exc).splitlines()[0] if str(exc) else ""
+    return failure(FAILED, f"{what}: {type(exc).__name__}: {text}")
+
+
 @contextmanager
 def watchdog(seconds: float | None):
     """Raise EpisodeTimeout in this thread after `seconds` (main thread only; else a no-op).

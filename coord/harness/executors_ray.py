@@ -31,7 +31,7 @@ from collections.abc import Iterable, Iterator
 from typing import TYPE_CHECKING, Any
 
 from coord.errors import CoordError
-from coord.harness.executors import FAILED, GRACE_S, TIMEOUT, failure
+from coord.harness.executors import GRACE_S, TIMEOUT, failure, raised
 from coord.harness.ray_pool import WarmPool
 from coord.harness.ray_worker import ENV, episode, prime
 
@@ -246,8 +246,7 @@ class RayExecutor:
                     try:
                         record = ray.get(ref)
                     except Exception as exc:  # noqa: BLE001 - a lost worker, retries used up
-                        record = failure(FAILED, f"Ray task failed: {type(exc).__name__}: "
-                                         f"{str(exc).splitlines()[0] if str(exc) else ''}")
+                        record = raised("Ray task failed", exc)
                     yield task, record
                 now = time.monotonic()
                 for ref, (task, deadline) in list(running.items()):

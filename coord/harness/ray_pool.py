@@ -25,9 +25,9 @@ import time
 import uuid
 from collections import deque
 from collections.abc import Iterable, Iterator
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
-from coord.harness.executors import FAILED, GRACE_S, TIMEOUT, failure
+from coord.harness.executors import FAILED, GRACE_S, TIMEOUT, failure, raised
 from coord.harness.warm_worker import LEASE_S, WarmWorker, code_fingerprint
 
 if TYPE_CHECKING:
@@ -37,6 +37,17 @@ NAMESPACE = "coord"
 MAX_RETRIES = 3  # runs of one episode on workers that died under it
 REFRESH_S = 1.0  # how often a driver short of workers looks for free or missing ones
 NODE_CHARS = 12  # of a node's id, in the names of the workers placed on it
+
+
+class Busy(NamedTuple):
+    """A worker running one of this driver's episodes."""
+
+    name: str
+    handle: Any
+    task: Task
+    deadline: float  # monotonic: the episode's timeout plus GRACE_S after `sent`
+    tries: int       # earlier runs of the episode on workers that died under it
+    sent: float      # monotonic: when the episode was sent (the lease lasts from then)
 
 
 class WarmPool:
@@ -54,7 +65,7 @@ class WarmPool:
         # a worker's lease lasts LEASE_S from its last call; when that was sent bounds it
         self.free: dict[str, tuple[Any, float]] = {}      # held by us, idle: (handle, sent)
         self.asked: dict[Any, tuple[str, Any, float]] = {}  # claim or creation replies due
-        self.busy: dict[Any, tuple[str, Any, Task, float, int, float]] = {}
+        self.busy: dict[Any, Busy] = {}
         self.checked = -1e9
         self.created = 0  # workers this driver started
 
@@ -65,7 +76,7 @@ class WarmPool:
 
     def _held(self) -> set[str]:
         return {*self.free, *(a[0] for a in self.asked.values()),
-                *(b[0] for b in self.busy.values())}
+                *(b.name for b in self.busy.values())}
 
     def _refresh(self) -> None:
         self.checked = time.monotonic()
@@ -128,7 +139,7 @@ class WarmPool:
             self.ray.cancel(ref)  # the episode is interrupted, the worker stays
         for _, handle, _ in self.asked.values():  # answered later: given back at once
             handle.release.remote(self.token)
-        held = [*(f[0] for f in self.free.values()), *(b[1] for b in self.busy.values())]
+        held = [*(f[0] for f in self.free.values()), *(b.handle for b in self.busy.values())]
         refs = [handle.release.remote(self.token) for handle in held]
         if refs:  # sent before the driver disconnects
             self.ray.wait(refs, num_returns=len(refs), timeout=2.0)
@@ -160,7 +171,7 @@ class WarmPool:
                     time.sleep(REFRESH_S / 4)
                     continue
                 now = time.monotonic()
-                nearest = min((b[3] for b in self.busy.values()), default=now + REFRESH_S)
+                nearest = min((b.deadline for b in self.busy.values()), default=now + REFRESH_S)
                 ready, _ = ray.wait(waiting, num_returns=1,
                                     timeout=min(max(0.05, nearest - now), REFRESH_S))
                 for ref in ready:
@@ -183,7 +194,7 @@ class WarmPool:
         sent = time.monotonic()
         deadline = float("inf") if self.timeout is None else sent + self.timeout + GRACE_S
         ref = handle.episode.remote(self.token, task, self.timeout)
-        self.busy[ref] = (name, handle, task, deadline, tries, sent)
+        self.busy[ref] = Busy(name, handle, task, deadline, tries, sent)
 
     def _answered(self, ref: Any) -> None:
         name, handle, sent = self.asked.pop(ref)
@@ -209,8 +220,7 @@ class WarmPool:
             record = failure(FAILED, f"Ray worker lost {MAX_RETRIES} times: "
                              f"{type(exc).__name__}")
         except Exception as exc:  # noqa: BLE001 - recorded as this episode's failure
-            record = failure(FAILED, f"Ray task failed: {type(exc).__name__}: "
-                             f"{str(exc).splitlines()[0] if str(exc) else ''}")
+            record = raised("Ray task failed", exc)
         if record is None:  # our lease lapsed and another driver took the worker
             todo.appendleft((task, tries))
             return
@@ -219,10 +229,10 @@ class WarmPool:
 
     def _overdue(self) -> Iterator[tuple[Task, dict[str, Any]]]:
         now = time.monotonic()
-        for ref, (_, handle, task, deadline, _, _) in list(self.busy.items()):
+        for ref, busy in list(self.busy.items()):
             # one that ended in time while the driver was busy (storing a record) is read next
-            if now > deadline and not self.ray.wait([ref], timeout=0)[0]:
+            if now > busy.deadline and not self.ray.wait([ref], timeout=0)[0]:
                 del self.busy[ref]
-                self.ray.kill(handle, no_restart=True)
-                yield task, failure(TIMEOUT, f"episode exceeded the timeout of "
+                self.ray.kill(busy.handle, no_restart=True)
+                yield busy.task, failure(TIMEOUT, f"episode exceeded the timeout of "
                                     f"{self.timeout:g} s (Ray worker killed)")

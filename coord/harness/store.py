@@ -26,7 +26,8 @@ import socket
 import sqlite3
 import subprocess
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from types import TracebackType
 from typing import TYPE_CHECKING, Any, TypeVar
@@ -173,6 +174,18 @@ def is_legacy(conn: sqlite3.Connection) -> bool:
     return table_info(conn, TABLE) == _expected(LEGACY_SCHEMA)[0]
 
 
+@contextmanager
+def immediate(conn: sqlite3.Connection) -> Iterator[sqlite3.Connection]:
+    """A write transaction taken at once (BEGIN IMMEDIATE); what the block does not commit is
+    rolled back."""
+    conn.execute("BEGIN IMMEDIATE")
+    try:
+        yield conn
+    finally:
+        if conn.in_transaction:
+            conn.rollback()
+
+
 def _busy(exc: sqlite3.OperationalError) -> bool:
     text = str(exc).lower()
     return "locked" in text or "busy" in text
@@ -219,14 +232,10 @@ class ResultStore:
             def create() -> None:
                 # one write transaction: sqlite3 commits each DDL statement on its own
                 # otherwise, and a concurrent opener would see part of the schema
-                conn.execute("BEGIN IMMEDIATE")
-                try:
+                with immediate(conn):
                     for ddl in (SCHEMA, CLAIMS, SETTINGS, INDEX):
                         conn.execute(ddl)
                     conn.commit()
-                finally:
-                    if conn.in_transaction:
-                        conn.rollback()
             self._retry(create)
         if is_legacy(conn):
             raise CoordError("holds episodes in the legacy format (keyed by experiment name); "
@@ -255,12 +264,8 @@ class ResultStore:
     def check_writable(self) -> None:
         """Write (and roll back) a claim: a read-only database fails here, before any episode."""
         def probe() -> None:
-            try:
-                self._conn.execute("BEGIN IMMEDIATE")
+            with immediate(self._conn):  # never committed
                 self._conn.execute("INSERT OR REPLACE INTO claims VALUES ('?', '?', '?', 0, 0)")
-            finally:
-                if self._conn.in_transaction:
-                    self._conn.rollback()
         try:
             self._retry(probe)
         except CoordError as err:
@@ -328,8 +333,7 @@ class ResultStore:
 
         def write() -> str:
             conn = self._conn
-            conn.execute("BEGIN IMMEDIATE")  # check and claim in one write transaction
-            try:
+            with immediate(conn):  # check and claim in one write transaction
                 if conn.execute(f"SELECT 1 FROM {TABLE} WHERE key = ? LIMIT 1",
                                 (key,)).fetchone():
                     return "stored"
@@ -342,9 +346,6 @@ class ResultStore:
                              (key, self.owner, host, pid, time.time()))
                 conn.commit()
                 return "claimed"
-            finally:
-                if conn.in_transaction:
-                    conn.rollback()
         return self._retry(write)
 
     @staticmethod

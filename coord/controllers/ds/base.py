@@ -54,6 +54,10 @@ class DSController:
     def __init__(self, cfg):
         self.cfg = cfg
         self.switches: Switches = cfg.switches()
+        # `control_targets`' cache: the world and the bits of its targets it was taken for
+        self._targets_of: World | None = None
+        self._targets_bits = b""
+        self._targets_at = np.empty((0, 2))
 
     def reset(self, world: World, rng: np.random.Generator) -> None:
         self.attractors = world.control_targets()
@@ -77,7 +81,7 @@ class DSController:
         """`world.control_targets()`, computed again only when the world or the bits of its
         targets changed since the last call."""
         bits = world.targets.tobytes()
-        if getattr(self, "_targets_of", None) is not world or self._targets_bits != bits:
+        if self._targets_of is not world or self._targets_bits != bits:
             self._targets_of, self._targets_bits = world, bits
             self._targets_at = world.control_targets()
         return self._targets_at
