@@ -11,10 +11,10 @@ are explicit (editing a preset never silently matches old episodes) and name the
 project knows it: its LASA-library modulation (E from the radial direction, no tail effect,
 modulation only where Gamma < 1.5, one faded neighbour velocity per point, neighbours
 combined in angle space), repulsion from the nearest object only, its Safe-HDSM safety module,
-DSM's emergency push inside Gamma < 1.01, its output stage (clipped to 0.6 m/s and 1.5 rad/s,
-low-pass 0.75 / 0.25, converged robots on which no repulsion acts stopped), and its runtime's
-acceleration limits (10 m/s^2, 10 rad/s^2). The paper's metrics stay (tolerances 0.05 m /
-0.05 rad, its starts).
+DSM's emergency push inside Gamma < 1.01 (a radial push replacing the modulated velocity),
+its output stage (clipped to 0.6 m/s and 1.5 rad/s, low-pass 0.75 / 0.25, converged robots
+on which no repulsion acts stopped), and its runtime's acceleration limits (10 m/s^2,
+10 rad/s^2). The paper's metrics stay (tolerances 0.05 m / 0.05 rad, its starts).
 """
 
 from __future__ import annotations
@@ -94,7 +94,8 @@ register(Preset(
     methods={
         "vpfm": {**_CODE_MODULATION, "repulsion_from": "nearest", **_CODE_OUTPUT},
         "vpf": {"repulsion_from": "nearest", **_CODE_OUTPUT},
-        "dsm": {**_CODE_MODULATION, "emergency_gamma": 1.01, **_CODE_OUTPUT},
+        "dsm": {**_CODE_MODULATION, "emergency_gamma": 1.01, "emergency_push": "code",
+                **_CODE_OUTPUT},
         "safe_hdsm": {**_CODE_MODULATION, "safety": "code", **_CODE_OUTPUT},
     },
     scenario={"accel_max": 10.0, "alpha_max": 10.0},

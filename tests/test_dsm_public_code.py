@@ -1,18 +1,18 @@
-"""DSM as the public code runs it (preset public_code) at low density: a minimal reproduction
-of its collisions and the term behind them.
+"""DSM as the public code runs it (preset public_code) at low density, and the term that
+decides its collisions: the form of the emergency push.
 
-Four polygons of Table I (r = 0.1) meet at the centre, all at 0.6 m/s. The emergency push works
-on the point (the nearest control point's desired velocity leaves the neighbour at its v_max),
-but the attraction f = x_hat - x (1) is a few m/s far from the goal: the modulated tangent
-(lambda_e = 1 + 1/Gamma ~ 2) dominates every point's velocity, and the rigid-body fusion (17)
-followed by the speed limit turns the point's separation into an approach. Clipping f to v_max
-before the modulation (`saturate_attraction`) removes the collision of the four (and those at
-Table II r = 0.1). With ten robots at Table I the output stage's 0.6 m/s clip (most robots
-then share one speed) and the simultaneous update make them arrive together; the public code
-moves its robots one after another, which breaks that symmetry.
+The public code (GitHub Mikasatlx/VPFM-BioRob-EPFL, its LASA library's "repulsive obstacle")
+replaces, at a control point inside Gamma < 1.01 of a neighbour, that neighbour's modulated
+velocity by a small radial push (5 ((1.01 / Gamma)^5 - 1.01), 0.18 m/s on the buffer) before
+the neighbours are combined, so the point's desired velocity is a fraction of a m/s away from
+the neighbour; with the fusion weights (14), large at the points next to a neighbour, the
+fused robot moves that point out. A stronger-looking form, v_max along the normal added after
+the combination (`emergency_push = "v_max"`), keeps the modulated attraction: far from the
+goal f = x_hat - x (1) is a few m/s and the tangent stretch (lambda_e ~ 2) dominates, so the
+fusion (17) and the 0.6 m/s limit turn the point's separation into an approach.
 
-The minimal reproduction takes three robots (one squeezed between two, from a Table II state):
-no two robots collide under the preset, and only clipping f avoids the collision of the three.
+The smallest reproduction takes three robots (one squeezed between two, from a Table II
+state): every pair of them converges even with the v_max form.
 """
 
 from __future__ import annotations
@@ -51,18 +51,18 @@ def _run(extra: dict, n: int = 4):
     return "deadlock", last
 
 
-def test_dsm_collides_because_the_unsaturated_attraction_swamps_the_push_after_fusion():
-    outcome, (poses, prox, xdot, cmd) = _run({})
+def test_four_robots_converge_with_the_code_push_and_collide_with_the_v_max_form():
+    assert _run({})[0] == "converged"
+    outcome, (poses, prox, xdot, cmd) = _run({"emergency_push": "v_max"})
     assert outcome == "collision"
     r = int(np.argmin(prox.distance))  # the nearest point of the last step before contact
     i, p, n = prox.robot[r], prox.point[r], prox.normal[r]
     o = prox.points[p] - poses[i, :2]
     fused = cmd[i, :2] + cmd[i, 2] * np.array([-o[1], o[0]])  # rigid velocity at that point
-    assert xdot[p] @ n > 0.5  # the point itself is pushed away (emergency push: v_max 0.6)
+    assert xdot[p] @ n > 0.5  # the point itself is pushed away (v_max 0.6)
     assert np.hypot(*xdot[p]) > 3.0  # ... inside a desired velocity of several m/s
     assert fused @ n < -0.1  # the fused, speed-limited robot drives the point into R_k
-    assert _run({"emergency_gamma": None})[0] == "collision"  # not the push's absence
-    assert _run({"saturate_attraction": True})[0] == "converged"  # f clipped to v_max (1)
+    assert _run({"emergency_gamma": None})[0] == "collision"  # and without any push
 
 
 def _table1(extra: dict, sequential: bool, seed: int = 0) -> str:
@@ -97,15 +97,13 @@ def _table1(extra: dict, sequential: bool, seed: int = 0) -> str:
     return "deadlock"
 
 
-def test_at_table_one_the_simultaneous_update_and_the_output_clip_make_the_rest():
-    """Ten robots meeting at the centre: even with f clipped, the output stage's 0.6 m/s clip
-    gives most robots the same speed and they arrive together; moving them one after another
-    (the public code's loop) or without the output filter, DSM converges."""
-    clipped = {"saturate_attraction": True}
-    assert _table1(clipped, sequential=False) == "collision"
-    assert _table1(clipped, sequential=True) == "converged"
-    assert _table1({**clipped, "code_output_filter": False}, sequential=False) == "converged"
-    assert _table1({}, sequential=True) == "collision"  # f unclipped: collides either way
+def test_at_table_one_ten_robots_converge_with_the_code_push_either_loop():
+    """Ten robots meeting at the centre: with the code's push they converge whether moved
+    together (this simulator) or one after another (the public code's loop); with the v_max
+    form they collide."""
+    assert _table1({}, sequential=False) == "converged"
+    assert _table1({}, sequential=True) == "converged"
+    assert _table1({"emergency_push": "v_max"}, sequential=False) == "collision"
 
 
 # --- the minimal reproduction: three robots of Table II at r = 0.1 -------------------------
@@ -209,37 +207,70 @@ def _fusion_at_contact(extra: dict):
     return np.hypot(*f), xdot[p] @ n, np.hypot(*xi[0, :2]), closing
 
 
-def test_three_robots_collide_through_the_unbounded_attraction_alone():
-    """(a) Under the preset the squeezed three collide within 0.25 s; (b) clipping f (1) to
-    v_max (`saturate_attraction`) alone avoids it, and turning off any one of the public
-    code's other departures, or the emergency push, does not; two of the three alone never
-    collide (no two-robot state of this kind does: the squeeze needs a third); (c) neither
-    of the public code's documented departures we do not emulate explains the paper's 0 %:
-    its one-after-another update collides too, and its collision test (control points only)
-    sees the contact within a step."""
-    outcome, step = _squeeze({})
+def test_three_robots_collide_only_under_the_v_max_form_of_the_push():
+    """(a) Under the preset the squeezed three converge, in either loop; (b) with the v_max
+    form (or no push at all) they collide within 0.25 s, and with the code's form turning off
+    any one of the public code's other departures still converges: the push's form is the
+    term; (c) two of the three alone converge even with the v_max form; (d) the public code's
+    collision test (control points only) sees the contact within a step."""
+    assert _squeeze({})[0] == "converged"
+    assert _squeeze({}, sequential=True)[0] == "converged"
+    outcome, step = _squeeze({"emergency_push": "v_max"})
     assert outcome == "collision" and step < 5
-    assert _squeeze({"saturate_attraction": True})[0] == "converged"
-    for other in ({"emergency_gamma": None}, {"code_output_filter": False},
-                  {"stop_when_converged": False}, {"modulation_cutoff": None},
-                  {"radial_basis": False}, {"no_tail_effect": False},
-                  {"neighbor_velocity": "none"}, {"combine": "linear"}):
-        assert _squeeze(other)[0] == "collision", other
+    assert _squeeze({"emergency_gamma": None})[0] == "collision"
+    assert _squeeze({"emergency_push": "v_max"}, sequential=True)[0] == "collision"
+    for other in ({"code_output_filter": False}, {"stop_when_converged": False},
+                  {"modulation_cutoff": None}, {"radial_basis": False},
+                  {"no_tail_effect": False}, {"neighbor_velocity": "none"},
+                  {"combine": "linear"}):
+        assert _squeeze(other)[0] == "converged", other
     for pair in ((0, 1), (1, 2), (0, 2)):
-        assert _squeeze({}, robots=pair)[0] == "converged", pair
-    assert _squeeze({}, sequential=True)[0] == "collision"
-    assert _squeeze({"saturate_attraction": True}, sequential=True)[0] == "converged"
-    assert _squeeze({}, control_points_only=True) in (("collision", step),
-                                                      ("collision", step + 1))
+        assert _squeeze({"emergency_push": "v_max"}, robots=pair)[0] == "converged", pair
+    assert _squeeze({"emergency_push": "v_max"}, control_points_only=True) in (
+        ("collision", step), ("collision", step + 1))
 
 
-def test_the_push_drowns_in_the_fused_speed_of_the_unbounded_attraction():
-    """At robot 8's point nearest robot 9: the emergency push leaves the point's desired
-    velocity ~1 m/s away from 9, but inside a fused robot speed of ~3.6 m/s (f ~1.9 m/s,
-    stretched by lambda_e ~ 2 around the neighbours) that the 0.6 m/s limit scales by ~1/6,
-    so the pair still closes; with f clipped the fused speed is ~1.1 m/s and it opens."""
+def test_the_code_push_replaces_the_fast_modulated_attraction_at_the_point():
+    """At robot 8's point nearest robot 9, f is ~1.9 m/s. With the code's push the point's
+    desired velocity leaves 9 at ~0.5 m/s, the fused robot's speed is ~0.4 m/s and the pair
+    opens; with the v_max form the point leaves at ~1 m/s but inside a fused robot speed of
+    ~3.6 m/s (f stretched by lambda_e ~ 2) that the 0.6 m/s limit scales by ~1/6, so the
+    pair closes."""
     f, push, speed, closing = _fusion_at_contact({})
-    assert 1.5 < f < 2.5 and push > 0.6
-    assert speed > 3.0 and closing > 0.1
-    f, push, speed, closing = _fusion_at_contact({"saturate_attraction": True})
-    assert push > 0.6 and speed < 1.5 and closing < 0.0
+    assert 1.5 < f < 2.5 and push > 0.3
+    assert speed < 0.6 and closing < -0.2
+    f, push, speed, closing = _fusion_at_contact({"emergency_push": "v_max"})
+    assert push > 0.6 and speed > 3.0 and closing > 0.1
+
+
+def test_the_code_push_sets_a_lone_neighbours_row_to_the_radial_push():
+    """One static neighbour inside the buffer of a point: the point's desired velocity is
+    5 ((1.01 / 1.001)^5 - 1.01) ~ 0.179 m/s along the radial direction from the
+    neighbour's reference point (the code clamps Gamma to >= 1.001; ours is 1 + beta d on
+    the buffer, <= 1.0015 here)."""
+    from coord.controllers.ds.fields import emergency_speed
+    from coord.sim.geometry import regular_polygon
+    from coord.sim.world import World
+
+    assert emergency_speed(1.0, 1.01) == emergency_speed(1.001, 1.01)
+    assert abs(emergency_speed(1.001, 1.01) - 5 * ((1.01 / 1.001) ** 5 - 1.01)) < 1e-15
+    assert abs(emergency_speed(1.01, 1.01) + 0.05) < 1e-12  # it changes sign near 1.008
+    keys, _ = presets.expand("dsm", {"preset": "public_code"})
+    world = World(polygons=[regular_polygon(4, 0.2)] * 2,
+                  poses=np.array([[0.0, 0.0, 0.0], [0.4, 0.05, 0.0]]),
+                  targets=np.array([[-3.0, 0.0, 0.0], [0.4, 0.05, 0.0]]),
+                  v_max=np.full(2, 0.6), omega_max=np.full(2, 1.5),
+                  sensing_radius=np.full(2, 2.0), buffer=np.full(2, 0.15))
+    ctrl = make_controller("dsm", presets.strip(keys))
+    ctrl.reset(world, np.random.default_rng(0))
+    prox = sense(world)
+    xdot, _ = ctrl.point_velocities(world, prox)
+    rows = np.flatnonzero(prox.robot == 0)
+    r = rows[np.argmin(prox.distance[rows])]
+    assert prox.distance[r] < 0.15  # inside robot 1's buffer
+    p = prox.point[r]
+    radial = prox.points[p] - world.poses[1, :2]
+    radial /= np.hypot(*radial)
+    g = 1.0 + 0.01 * prox.distance[r]
+    assert np.allclose(xdot[p], emergency_speed(g, 1.01) * radial, atol=1e-12)
+    assert 0.17 < emergency_speed(g, 1.01) < 0.18

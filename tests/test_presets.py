@@ -27,7 +27,7 @@ CODE_OUTPUT = {"code_output_filter": True, "stop_when_converged": True}
 WRITTEN_OUT = {
     "vpfm": {**CODE_MODULATION, "repulsion_from": "nearest", **CODE_OUTPUT},
     "vpf": {"repulsion_from": "nearest", **CODE_OUTPUT},
-    "dsm": {**CODE_MODULATION, **CODE_OUTPUT, "emergency_gamma": 1.01},
+    "dsm": {**CODE_MODULATION, **CODE_OUTPUT, "emergency_gamma": 1.01, "emergency_push": "code"},
     "safe_hdsm": {**CODE_MODULATION, "safety": "code", **CODE_OUTPUT},
 }
 

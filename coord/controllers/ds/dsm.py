@@ -38,9 +38,13 @@ class DSMConfig(CodeModulation, CodeOutput):
     # modulations; "linear": VPFM's weighted average (7)(8); "angle": the public code's
     # angle-space weighted sum
     emergency_gamma: float | None = None  # code: 1.01 (about the buffer's edge); None: off.
-    # The public code's (GitHub Mikasatlx/VPFM-BioRob-EPFL) emergency push: a control point with
-    # Gamma below this is pushed out. The push's form is our reading: the approach toward the
-    # nearest such neighbour removed and v_max along its normal added, before the fusion
+    # The public code's (GitHub Mikasatlx/VPFM-BioRob-EPFL, its LASA library's "repulsive
+    # obstacle") emergency push on a control point with Gamma below this, in the form below
+    emergency_push: Literal["code", "v_max"] = "v_max"  # "code": the code's form, the modulated
+    # velocity of each such neighbour replaced by a radial push of 5 ((g_e / Gamma)^5 - g_e)
+    # away from its reference point (0.18 m/s on the buffer), before the neighbours are
+    # combined; "v_max": a stronger reading, the approach toward the nearest such neighbour
+    # removed and v_max along its normal added after the combination
 
     def check(self):
         if not (self.c_n > 0 and self.c_e > 0):
@@ -50,6 +54,9 @@ class DSMConfig(CodeModulation, CodeOutput):
         yield from self.modulation_problems()
         if self.emergency_gamma is not None and not self.emergency_gamma > 1:
             yield "emergency_gamma", f"must exceed 1, got {self.emergency_gamma}"
+        if (self.emergency_gamma is not None and self.emergency_push == "code"
+                and self.combine == "product"):
+            yield "emergency_push", "'code' needs combine = 'linear' or 'angle'"
         pairwise = (self.no_tail_effect or self.radial_basis
                     or self.neighbor_velocity in ("code", "approaching_normal"))
         if self.combine == "product" and pairwise:
@@ -62,7 +69,8 @@ class DSMConfig(CodeModulation, CodeOutput):
                         neighbor_velocity=NEIGHBOR_VELOCITY[self.neighbor_velocity],
                         combine=COMBINE[self.combine],
                         saturate_attraction=self.saturate_attraction,
-                        emergency_gamma=self.emergency_gamma or 0.0)
+                        emergency_gamma=self.emergency_gamma or 0.0,
+                        emergency_code=self.emergency_push == "code")
 
 
 @register("dsm", DSMConfig)

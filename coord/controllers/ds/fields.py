@@ -174,3 +174,11 @@ def obstacle_weights(gammas: np.ndarray) -> np.ndarray:
             if i != k:
                 w[k] *= (gammas[i] - 1.0) / ((gammas[k] - 1.0) + (gammas[i] - 1.0))
     return w
+
+
+@jit
+def emergency_speed(gamma: float, gamma_e: float) -> float:
+    """The public code's emergency push inside Gamma < gamma_e (its LASA library's repulsive
+    obstacle): a radial speed away from R_k's reference point of 5 ((gamma_e / Gamma)^5 - gamma_e),
+    Gamma taken at least 1.001 as there (0.18 m/s on the buffer for gamma_e = 1.01)."""
+    return 5.0 * ((gamma_e / max(gamma, 1.001)) ** 5 - gamma_e)

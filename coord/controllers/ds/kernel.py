@@ -21,6 +21,7 @@ from coord.controllers.ds.fields import (
     critical_gamma,
     dynamic_weight,
     eigenvalues,
+    emergency_speed,
     gamma_buffer,
     gamma_plain,
     modulate,
@@ -79,6 +80,8 @@ class Switches(NamedTuple):
     gamma_crit_lo: float = 1.1  # Safe-HDSM critical Gamma near the goal
     gamma_crit_hi: float = 1.3  # ... and far from it
     emergency_gamma: float = 0.0  # > 1: a point with Gamma below it gets DSM's emergency push
+    emergency_code: bool = False  # the push's form: the public code's (replaces the row's
+    # modulated velocity by a radial push) or ours (v_max along n added after the combination)
 
 
 def point_velocities(world: World, prox: Proximity, attractors: np.ndarray,
@@ -104,7 +107,7 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
             d_hat, v_push, n_robots, modulation, repulsion, distance, c_n, c_e, beta,
             no_tail_effect, cutoff, radial_basis, neighbor_velocity, combine, repulsion_from,
             saturate_attraction, gamma_crit_lo, gamma_crit_hi,
-            emergency_gamma):  # pragma: no cover
+            emergency_gamma, emergency_code):  # pragma: no cover
     n_pts = points.shape[0]
     f = np.empty((n_pts, 2))
     for p in range(n_pts):
@@ -155,6 +158,9 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
             if no_tail_effect and ((fx - ux) * ey - (fy - uy) * ex) / (cx * ey - cy * ex) > 0.0:
                 lam_n = 1.0  # the relative velocity's coordinate along E's first column > 0
             vx, vy = modulated_attraction(fx, fy, ux, uy, cx, cy, ex, ey, lam_n, lam_e)  # (2)
+            if emergency_code and g < emergency_gamma:  # the row's velocity: a radial push
+                s = emergency_speed(g, emergency_gamma) / max(np.hypot(ox, oy), 1e-12)
+                vx, vy = ux + s * ox, uy + s * oy
             w_sum[p] += w
             if combine == COMBINE_PRODUCT:
                 pass  # combined after this loop, per point
@@ -220,7 +226,7 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
             s = code_safety_gain(gam[r], code_safety_range(d_hat[i], r_sen[i]))
             repelled[p] = s > 0.0
             rep[p, 0], rep[p, 1] = s * normal[r, 0], s * normal[r, 1]
-    if emergency_gamma > 1.0:  # DSM's emergency push (the public code's), from the nearest row
+    if emergency_gamma > 1.0 and not emergency_code:  # DSM's emergency push (the public code's), from the nearest row
         near = np.full(n_pts, -1, np.int64)
         for r in range(len(point)):
             p = point[r]
@@ -317,13 +323,13 @@ def _stamped_entry(stamp: str):
                r_sen, d_hat, v_push, n_robots, modulation, repulsion, distance, c_n, c_e, beta,
                no_tail_effect, cutoff, radial_basis, neighbor_velocity, combine, repulsion_from,
                saturate_attraction, gamma_crit_lo, gamma_crit_hi,
-               emergency_gamma):  # pragma: no cover
+               emergency_gamma, emergency_code):  # pragma: no cover
         stamp  # noqa: B018 - a closure variable, so part of numba's cache key
         return _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, vel,
                        buffer, r_sen, d_hat, v_push, n_robots, modulation, repulsion, distance,
                        c_n, c_e, beta, no_tail_effect, cutoff, radial_basis, neighbor_velocity,
                        combine, repulsion_from, saturate_attraction, gamma_crit_lo,
-                       gamma_crit_hi, emergency_gamma)
+                       gamma_crit_hi, emergency_gamma, emergency_code)
 
     return kernel
 
