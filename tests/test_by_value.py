@@ -111,6 +111,79 @@ def test_code_output_filter_clips_then_blends_three_quarters_new():
                                0.75 * clipped + 0.25 * old, rtol=1e-12, atol=1e-12)
 
 
+def test_accel_in_output_limits_the_clipped_command_before_the_blend():
+    """accel_in_output: clip, then the change from the current velocity within accel_max dt
+    and alpha_max dt, then 0.75 new + 0.25 current: a step changes by at most 0.75 of the
+    limits (without it the world would cap the blended change at the full limits)."""
+    world = _world([[0, 0, 0], [5, 0, 0]], [(0.4, 0.4), (0.4, 0.4)],
+                   targets=[[2.0, 1.0, 1.0], [5.0, 0.1, -0.2]], v_max=3.0)
+    world.dt, world.accel_max, world.alpha_max = 0.05, 2.0, 4.0
+    old = np.array([[0.1, -0.2, 0.3], [0.05, 0.0, -0.1]])
+    plain = make_controller("vpfm", {"code_output_filter": True})
+    plain.reset(world, np.random.default_rng(0))
+    world.velocities[:] = old
+    blended = plain.command(world, 0.0).velocities
+    clipped = (blended - 0.25 * old) / 0.75
+    limited = clipped.copy()
+    dv = clipped[:, :2] - old[:, :2]
+    norm = np.hypot(dv[:, 0], dv[:, 1])
+    fast = norm > 0.1  # accel_max dt
+    assert fast[0]  # the case the option changes
+    limited[fast, :2] = old[fast, :2] + dv[fast] * (0.1 / norm[fast])[:, None]
+    dw = clipped[:, 2] - old[:, 2]
+    limited[:, 2] = old[:, 2] + np.clip(dw, -0.2, 0.2)  # alpha_max dt
+    inner = make_controller("vpfm", {"code_output_filter": True, "accel_in_output": True})
+    inner.reset(world, np.random.default_rng(0))
+    world.velocities[:] = old
+    np.testing.assert_allclose(inner.command(world, 0.0).velocities,
+                               0.75 * limited + 0.25 * old, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("offset,stopped", [(0.02, True), (0.04, False)])
+def test_stop_tolerance_is_the_stop_rules_own(offset, stopped):
+    """stop_tolerance = 0.03: a robot 0.04 m from its target (converged by the scenario's
+    0.05 m) keeps moving, one 0.02 m away is stopped; nothing repels either."""
+    world = _world([[offset, 0, 0], [6, 0, 0]], [(0.4, 0.4), (0.4, 0.4)],
+                   targets=[[0.0, 0.0, 0.0], [6.0, 0.0, 0.0]])
+    world.tol_pos = world.tol_ang = 0.05
+    ctrl = make_controller("vpfm", {"stop_when_converged": True, "stop_tolerance": 0.03})
+    ctrl.reset(world, np.random.default_rng(0))
+    xi = ctrl.command(world, 0.0).velocities
+    assert world.converged()[0]
+    assert (np.abs(xi[0]).max() == 0.0) == stopped
+
+
+def test_code_fusion_weights_drop_far_points_and_keep_uniform_robots():
+    """w - 1 where w = r_sen / (Gamma - 1) > 1, else 0; a robot with none left weighs its
+    points alike (1 each)."""
+    from coord.controllers.ds.base import code_fusion_weights
+
+    w = np.array([20.0, 1.5, 0.5, 1.0, 0.8, 0.3])
+    owner = np.array([0, 0, 0, 1, 1, 2])
+    np.testing.assert_array_equal(code_fusion_weights(w, owner, 3),
+                                  [19.0, 0.5, 0.0, 1.0, 1.0, 1.0])
+
+
+def test_fusion_with_one_weighted_point_is_the_minimum_norm_solution():
+    """A robot with one control point of positive weight: (17) is rank-deficient and the
+    fusion returns its minimum-norm least-squares solution (numpy's lstsq); with every point
+    weighted, the plain solve."""
+    rng = np.random.default_rng(3)
+    points = rng.normal(size=(4, 2))
+    owner = np.zeros(4, np.int64)
+    ref = np.array([[0.2, -0.1]])
+    vel = rng.normal(size=(4, 2))
+
+    def lstsq(weight):
+        rows = [np.array([[1, 0, -(p[1] - ref[0, 1])], [0, 1, p[0] - ref[0, 0]]]) * w
+                for p, w in zip(points, weight)]
+        return np.linalg.lstsq(np.vstack(rows), (vel * weight[:, None]).ravel(), rcond=None)[0]
+
+    for weight in (np.array([0.0, 3.0, 0.0, 0.0]), np.array([1.0, 3.0, 0.5, 2.0])):
+        xi = fields.rigid_body_wls(points, owner, ref, vel, weight, 1)
+        np.testing.assert_allclose(xi[0], lstsq(weight), rtol=1e-9, atol=1e-12)
+
+
 @pytest.mark.parametrize("d_hat,expected", [(0.0, 1.1), (0.15, 1.1), (2.0, 1.3), (9.0, 1.3),
                                             (1.075, 1.2)])
 def test_safe_hdsm_critical_gamma_range(d_hat, expected):

@@ -23,7 +23,8 @@ ROOT = Path(__file__).resolve().parents[1]
 # (the public code's departures per method and its acceleration limits), plus DSM's push.
 CODE_MODULATION = {"no_tail_effect": True, "modulation_cutoff": 1.5, "radial_basis": True,
                    "neighbor_velocity": "code", "combine": "angle"}
-CODE_OUTPUT = {"code_output_filter": True, "stop_when_converged": True}
+CODE_OUTPUT = {"fusion_weights": "code", "code_output_filter": True, "accel_in_output": True,
+               "stop_when_converged": True, "stop_tolerance": 0.03}
 WRITTEN_OUT = {
     "vpfm": {**CODE_MODULATION, "repulsion_from": "nearest", **CODE_OUTPUT},
     "vpf": {"repulsion_from": "nearest", **CODE_OUTPUT},

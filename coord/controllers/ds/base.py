@@ -8,6 +8,7 @@ sense neighbours -> per control point velocity and weight (`coord.controllers.ds
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -15,18 +16,30 @@ from coord.controllers.base import Command
 from coord.controllers.ds.fields import rigid_body_wls
 from coord.controllers.ds.kernel import Switches, point_velocities
 from coord.sim.proximity import sense
-from coord.sim.world import World, limit_speed
+from coord.sim.world import World, limit_acceleration, limit_speed
 
 
 @dataclass(frozen=True)
 class CodeOutput:
-    """The output stage of the paper's public code (GitHub Mikasatlx/VPFM-BioRob-EPFL), which
-    its four methods share: the velocity clipped to 0.6 m/s and 1.5 rad/s, then low-pass
-    filtered 0.75 new + 0.25 old (the paper mentions neither); off by default."""
+    """The fusion and output stage of the paper's public code (GitHub
+    Mikasatlx/VPFM-BioRob-EPFL), which its four methods share: its fusion weights, the velocity
+    clipped to 0.6 m/s and 1.5 rad/s, the acceleration limits, then low-pass filtered 0.75 new
+    + 0.25 old, converged robots stopped (the paper mentions none); off by default."""
 
     code_output_filter: bool = False  # code: clip to 0.6 m/s, 1.5 rad/s, then 0.75 low-pass
+    accel_in_output: bool = False  # code: with the filter, the world's acceleration limits
+    # applied to the clipped command before the low-pass (so a step changes by at most 0.75 of
+    # them); off: the world applies them to the filtered command
     stop_when_converged: bool = False  # code: converged robots on which no repulsion acts
     # (no control point in a neighbour's repulsion range, or receiving a safety push) stopped
+    stop_tolerance: float | None = None  # code: 0.03 (m and rad): "converged" for the stop;
+    # None: the scenario's tolerances (the metric's)
+    fusion_weights: Literal["paper", "code"] = "paper"  # (14); code: w_j = r_sen / (Gamma -
+    # 1) - 1, zero from Gamma = r_sen + 1 on (all zero: uniform), so far points drop out
+
+    def output_problems(self):
+        if self.stop_tolerance is not None and not self.stop_tolerance > 0:
+            yield "stop_tolerance", f"must be positive, got {self.stop_tolerance}"
 
 
 @dataclass(frozen=True)
@@ -89,6 +102,8 @@ class DSController:
     def command(self, world: World, t: float) -> Command:
         prox = sense(world)
         xdot, weight = self.point_velocities(world, prox)  # (1)-(14)
+        if self.cfg.fusion_weights == "code":
+            weight = code_fusion_weights(weight, world.control_owner, world.n)
         xi = rigid_body_wls(prox.points, world.control_owner, world.poses[:, :2],
                             xdot, weight, world.n)  # (15)-(18)
         return Command(self.finish(world, limit_speed(xi, world.v_max, world.omega_max)))
@@ -96,9 +111,29 @@ class DSController:
     def finish(self, world: World, xi: np.ndarray) -> np.ndarray:
         """The public code's output stage (`CodeOutput`), when asked for; identity by default.
         Its low-pass filter blends with the robots' current velocities, as the code does."""
-        if self.cfg.code_output_filter:
+        cfg = self.cfg
+        if cfg.code_output_filter:
             xi = limit_speed(xi, np.full(world.n, 0.6), np.full(world.n, 1.5))
+            if cfg.accel_in_output:
+                dt = world.dt or 0.0
+                xi = limit_acceleration(xi, world.velocities, world.accel_max * dt,
+                                        world.alpha_max * dt)
             xi = 0.75 * xi + 0.25 * world.velocities
-        if self.cfg.stop_when_converged:  # as the code: only while no repulsion acts on it
-            xi = np.where((world.converged() & ~self.repelled)[:, None], 0.0, xi)
+        if cfg.stop_when_converged:  # as the code: only while no repulsion acts on it
+            if cfg.stop_tolerance is None:
+                converged = world.converged()
+            else:
+                d, a = world.target_errors()
+                converged = (d <= cfg.stop_tolerance) & (a <= cfg.stop_tolerance)
+            xi = np.where((converged & ~self.repelled)[:, None], 0.0, xi)
         return xi
+
+
+def code_fusion_weights(weight: np.ndarray, owner: np.ndarray, n: int) -> np.ndarray:
+    """The public code's fusion weights from (14)'s w = r_sen / (Gamma - 1): w - 1 where
+    positive (Gamma < r_sen + 1), else 0; a robot whose weights are all zero weighs its points
+    alike."""
+    out = np.maximum(weight - 1.0, 0.0)
+    none = np.bincount(owner, out > 0.0, n) == 0
+    out[none[owner]] = 1.0
+    return out

@@ -52,6 +52,7 @@ class DSMConfig(CodeModulation, CodeOutput):
         if not self.beta > 0:
             yield "beta", f"must be positive, got {self.beta}"
         yield from self.modulation_problems()
+        yield from self.output_problems()
         if self.emergency_gamma is not None and not self.emergency_gamma > 1:
             yield "emergency_gamma", f"must exceed 1, got {self.emergency_gamma}"
         if (self.emergency_gamma is not None and self.emergency_push == "code"

@@ -117,11 +117,20 @@ def wls_system(points: np.ndarray, owner: np.ndarray, ref: np.ndarray, velocity:
 @numba.njit(cache=True, nogil=True)
 def rigid_body_wls(points: np.ndarray, owner: np.ndarray, ref: np.ndarray, velocity: np.ndarray,
                    weight: np.ndarray, n: int) -> np.ndarray:
-    """xi_i = (vx, vy, omega) of every robot: the least-squares solution of (17)."""
+    """xi_i = (vx, vy, omega) of every robot: the least-squares solution of (17); the
+    minimum-norm one for a robot with fewer than two control points of positive weight (its
+    system is then rank-deficient)."""
     h, g = wls_system(points, owner, ref, velocity, weight, n)
+    weighted = np.zeros(n, np.int64)
+    for j in range(len(owner)):
+        if weight[j] > 0.0:
+            weighted[owner[j]] += 1
     xi = np.empty((n, 3))
     for i in range(n):
-        xi[i] = np.linalg.solve(h[i], g[i])
+        if weighted[i] >= 2:
+            xi[i] = np.linalg.solve(h[i], g[i])
+        else:
+            xi[i] = np.linalg.pinv(h[i]) @ g[i]
     return xi
 
 

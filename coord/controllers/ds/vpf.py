@@ -23,6 +23,7 @@ class VPFConfig(CodeOutput):
     def check(self):
         if not self.beta > 0:
             yield "beta", f"must be positive, got {self.beta}"
+        yield from self.output_problems()
 
     def switches(self) -> Switches:
         return Switches(modulation=False, beta=self.beta,

@@ -47,6 +47,7 @@ class VPFMConfig(CodeModulation, CodeOutput):
         if not self.beta > 0:
             yield "beta", f"must be positive, got {self.beta}"
         yield from self.modulation_problems()
+        yield from self.output_problems()
 
     def switches(self) -> Switches:
         """The kernel switches for these settings (modulation and repulsion on)."""
