@@ -184,6 +184,26 @@ def test_fusion_with_one_weighted_point_is_the_minimum_norm_solution():
         np.testing.assert_allclose(xi[0], lstsq(weight), rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.parametrize("tiny", [1e-6, 1e-8, 1e-10])
+def test_fusion_with_a_second_point_of_tiny_weight_is_the_least_squares_solution(tiny):
+    """The public code's weights (w - 1) pass through small positive values: a robot with one
+    heavy point, one of relative weight `tiny` and the rest zero has a unique least-squares
+    solution (numpy's lstsq on W A, W b), which the normal equations H = A^T W^2 A (condition
+    ~ tiny^-2) lose or call singular."""
+    rng = np.random.default_rng(5)
+    owner = np.zeros(4, np.int64)
+    ref = np.zeros((1, 2))
+    weight = np.array([1.0, tiny, 0.0, 0.0])
+    for _ in range(20):
+        points = rng.normal(size=(4, 2)) * 0.3
+        vel = rng.normal(size=(4, 2))
+        rows = np.vstack([np.array([[1, 0, -p[1]], [0, 1, p[0]]]) * w
+                          for p, w in zip(points, weight)])
+        want = np.linalg.lstsq(rows, (vel * weight[:, None]).ravel(), rcond=None)[0]
+        xi = fields.rigid_body_wls(points, owner, ref, vel, weight, 1)
+        np.testing.assert_allclose(xi[0], want, rtol=1e-6, atol=1e-9)
+
+
 @pytest.mark.parametrize("d_hat,expected", [(0.0, 1.1), (0.15, 1.1), (2.0, 1.3), (9.0, 1.3),
                                             (1.075, 1.2)])
 def test_safe_hdsm_critical_gamma_range(d_hat, expected):

@@ -114,24 +114,50 @@ def wls_system(points: np.ndarray, owner: np.ndarray, ref: np.ndarray, velocity:
     return h, g
 
 
+_WLS_COND = 1e8  # cond(H) beyond which the normal equations lose half the digits
+
+
 @numba.njit(cache=True, nogil=True)
 def rigid_body_wls(points: np.ndarray, owner: np.ndarray, ref: np.ndarray, velocity: np.ndarray,
                    weight: np.ndarray, n: int) -> np.ndarray:
     """xi_i = (vx, vy, omega) of every robot: the least-squares solution of (17); the
     minimum-norm one for a robot with fewer than two control points of positive weight (its
-    system is then rank-deficient)."""
+    system is then rank-deficient). A robot with a point of zero weight (the public code's
+    fusion weights) whose H is ill-conditioned (a second point of tiny weight) is solved on
+    the weighted rows W A, W b themselves (SVD), not on H = A^T W^2 A."""
     h, g = wls_system(points, owner, ref, velocity, weight, n)
     weighted = np.zeros(n, np.int64)
+    zero = np.zeros(n, np.bool_)
     for j in range(len(owner)):
         if weight[j] > 0.0:
             weighted[owner[j]] += 1
+        else:
+            zero[owner[j]] = True
     xi = np.empty((n, 3))
     for i in range(n):
-        if weighted[i] >= 2:
-            xi[i] = np.linalg.solve(h[i], g[i])
-        else:
+        if weighted[i] < 2:
             xi[i] = np.linalg.pinv(h[i]) @ g[i]
+        elif zero[i] and np.linalg.cond(h[i]) > _WLS_COND:
+            xi[i] = _weighted_rows_lstsq(points, owner, ref[i], velocity, weight, i)
+        else:
+            xi[i] = np.linalg.solve(h[i], g[i])
     return xi
+
+
+@numba.njit(cache=True, nogil=True)
+def _weighted_rows_lstsq(points, owner, ref, velocity, weight, i):
+    """Robot i's least squares (17) solved by SVD on its weighted rows (W A) xi = W b (16)."""
+    rows = np.flatnonzero((owner == i) & (weight > 0.0))
+    wmax = weight[rows].max()
+    a = np.zeros((2 * len(rows), 3))
+    b = np.zeros(2 * len(rows))
+    for m in range(len(rows)):
+        j = rows[m]
+        w = weight[j] / wmax
+        rx, ry = points[j, 0] - ref[0], points[j, 1] - ref[1]
+        a[2 * m, 0], a[2 * m, 2], b[2 * m] = w, -w * ry, w * velocity[j, 0]
+        a[2 * m + 1, 1], a[2 * m + 1, 2], b[2 * m + 1] = w, w * rx, w * velocity[j, 1]
+    return np.linalg.lstsq(a, b)[0]
 
 
 @jit
