@@ -193,3 +193,20 @@ def test_pruned_rows_are_exactly_those_every_command_within_the_limits_meets():
             dropped_n += int((~is_kept).sum())
             kept_n += int(is_kept.sum())
     assert dropped_n > 0 and kept_n > 0  # both kinds occur along the episode
+
+def test_the_code_fusion_weights_enter_the_qp_as_they_enter_vpfm():
+    """fusion_weights = "code" (w - 1, zero beyond the sensing range) weighs the QP's least
+    squares as it weighs VPFM's fusion: with no constraints the two agree, and differ from
+    the paper's weights."""
+    code = {"fusion_weights": "code"}
+    differ = 0
+    for world in _states("scenarios/dense_hexagons.toml", 0.4, 3, 60, 6):
+        ref, qp = make_controller("vpfm", code), make_controller("vpfm_qp", {**OFF, **code,
+                                                                             "solver": "lstsq"})
+        paper = make_controller("vpfm")
+        for c in (ref, qp, paper):
+            c.reset(world, np.random.default_rng(0))
+        a = ref.command(world, 0.0).velocities
+        np.testing.assert_allclose(qp.command(world, 0.0).velocities, a, atol=1e-9, rtol=0)
+        differ += not np.allclose(paper.command(world, 0.0).velocities, a, atol=1e-6)
+    assert differ > 0
