@@ -139,6 +139,23 @@ def test_accel_in_output_limits_the_clipped_command_before_the_blend():
                                0.75 * limited + 0.25 * old, rtol=1e-12, atol=1e-12)
 
 
+def test_accel_in_output_without_a_control_period_limits_nothing():
+    """world.dt None (no simulation period yet, as in the controller's warm-up): the world's
+    limits are undefined, so the output stage applies none, and the robot is not frozen at
+    its current velocity."""
+    world = _world([[0, 0, 0], [5, 0, 0]], [(0.4, 0.4), (0.4, 0.4)],
+                   targets=[[2.0, 1.0, 1.0], [5.0, 0.1, -0.2]], v_max=3.0)
+    world.accel_max, world.alpha_max = 2.0, 4.0
+    assert world.dt is None
+    out = []
+    for extra in ({}, {"accel_in_output": True}):
+        ctrl = make_controller("vpfm", {"code_output_filter": True, **extra})
+        ctrl.reset(world, np.random.default_rng(0))
+        out.append(ctrl.command(world, 0.0).velocities)
+    assert np.abs(out[0]).max() > 0.1
+    np.testing.assert_array_equal(out[1], out[0])
+
+
 @pytest.mark.parametrize("offset,stopped", [(0.02, True), (0.04, False)])
 def test_stop_tolerance_is_the_stop_rules_own(offset, stopped):
     """stop_tolerance = 0.03: a robot 0.04 m from its target (converged by the scenario's

@@ -29,7 +29,8 @@ class CodeOutput:
     code_output_filter: bool = False  # code: clip to 0.6 m/s, 1.5 rad/s, then 0.75 low-pass
     accel_in_output: bool = False  # code: with the filter, the world's acceleration limits
     # applied to the clipped command before the low-pass (so a step changes by at most 0.75 of
-    # them); off: the world applies them to the filtered command
+    # them; none before the simulation sets world.dt); off: the world applies them to the
+    # filtered command
     stop_when_converged: bool = False  # code: converged robots on which no repulsion acts
     # (no control point in a neighbour's repulsion range, or receiving a safety push) stopped
     stop_tolerance: float | None = None  # code: 0.03 (m and rad): "converged" for the stop;
@@ -114,10 +115,9 @@ class DSController:
         cfg = self.cfg
         if cfg.code_output_filter:
             xi = limit_speed(xi, np.full(world.n, 0.6), np.full(world.n, 1.5))
-            if cfg.accel_in_output:
-                dt = world.dt or 0.0
-                xi = limit_acceleration(xi, world.velocities, world.accel_max * dt,
-                                        world.alpha_max * dt)
+            if cfg.accel_in_output and world.dt is not None:  # no period: no limits
+                xi = limit_acceleration(xi, world.velocities, world.accel_max * world.dt,
+                                        world.alpha_max * world.dt)
             xi = 0.75 * xi + 0.25 * world.velocities
         if cfg.stop_when_converged:  # as the code: only while no repulsion acts on it
             if cfg.stop_tolerance is None:
