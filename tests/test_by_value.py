@@ -384,3 +384,30 @@ def test_code_safety_push_from_the_nearest_neighbour_only_by_value():
         pushed += push > 0
         np.testing.assert_allclose(xs[p] - xd[p], push * prox.normal[r], rtol=1e-9, atol=1e-12)
     assert pushed >= 4  # robot 0 moves away from robot 1, the push acts anyway
+
+
+@pytest.mark.parametrize("method", ["vpfm", "vpf", "dsm", "safe_hdsm", "vpfm_qp"])
+@pytest.mark.parametrize("keys,field", [
+    ({"stop_when_converged": True, "stop_tolerance": -1.0}, "stop_tolerance"),
+    ({"stop_when_converged": True, "stop_tolerance": 0.0}, "stop_tolerance"),
+])
+def test_a_stop_tolerance_not_positive_is_refused(method, keys, field):
+    from coord.errors import CoordError
+
+    with pytest.raises(CoordError) as err:
+        make_controller(method, keys)
+    assert err.value.field == field
+
+
+@pytest.mark.parametrize("keys,field", [
+    ({"emergency_gamma": 1.01, "emergency_push": "code"}, "emergency_push"),  # combine product
+    ({"emergency_gamma": 1.01, "emergency_push": "code", "combine": "angle",
+      "modulation_cutoff": 1.005}, "emergency_push"),  # rows 1.005 <= Gamma < 1.01 unpushed
+])
+def test_the_code_push_needs_modulated_rows(keys, field):
+    from coord.errors import CoordError
+
+    with pytest.raises(CoordError) as err:
+        make_controller("dsm", keys)
+    assert err.value.field == field
+    make_controller("dsm", {**keys, "combine": "angle", "modulation_cutoff": 1.5})

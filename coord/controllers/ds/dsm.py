@@ -58,6 +58,11 @@ class DSMConfig(CodeModulation, CodeOutput):
         if (self.emergency_gamma is not None and self.emergency_push == "code"
                 and self.combine == "product"):
             yield "emergency_push", "'code' needs combine = 'linear' or 'angle'"
+        if (self.emergency_gamma is not None and self.emergency_push == "code"
+                and self.modulation_cutoff is not None
+                and self.emergency_gamma > self.modulation_cutoff):
+            yield "emergency_push", ("'code' pushes only where a row modulates: emergency_gamma "
+                                     "must not exceed modulation_cutoff")
         pairwise = (self.no_tail_effect or self.radial_basis
                     or self.neighbor_velocity in ("code", "approaching_normal"))
         if self.combine == "product" and pairwise:
