@@ -170,6 +170,20 @@ def test_stop_tolerance_is_the_stop_rules_own(offset, stopped):
     assert (np.abs(xi[0]).max() == 0.0) == stopped
 
 
+@pytest.mark.parametrize("phi,target,stopped", [(0.04, 0.0, False), (0.02, 0.0, True),
+                                                (-3.13, 3.14, True), (3.10, -3.14, False)])
+def test_stop_tolerance_holds_for_the_wrapped_orientation_too(phi, target, stopped):
+    """stop_tolerance = 0.03 rad on the orientation error wrapped to [-pi, pi): -3.13 vs
+    3.14 is 0.013 rad apart (stopped), 3.10 vs -3.14 is 0.043 (moves on); at the position."""
+    world = _world([[0, 0, phi], [6, 0, 0]], [(0.4, 0.4), (0.4, 0.4)],
+                   targets=[[0.0, 0.0, target], [6.0, 0.0, 0.0]])
+    ctrl = make_controller("vpfm", {"stop_when_converged": True, "stop_tolerance": 0.03})
+    ctrl.reset(world, np.random.default_rng(0))
+    assert world.converged()[0]  # within the scenario's 0.05 rad
+    xi = ctrl.command(world, 0.0).velocities
+    assert (np.abs(xi[0]).max() == 0.0) == stopped
+
+
 def test_code_fusion_weights_drop_far_points_and_keep_uniform_robots():
     """w - 1 where w = r_sen / (Gamma - 1) > 1, else 0; a robot with none left weighs its
     points alike (1 each)."""
