@@ -139,6 +139,23 @@ def test_accel_in_output_limits_the_clipped_command_before_the_blend():
                                0.75 * limited + 0.25 * old, rtol=1e-12, atol=1e-12)
 
 
+def test_accel_in_output_without_a_control_period_limits_nothing():
+    """world.dt None (no simulation period yet, as in the controller's warm-up): the world's
+    limits are undefined, so the output stage applies none, and the robot is not frozen at
+    its current velocity."""
+    world = _world([[0, 0, 0], [5, 0, 0]], [(0.4, 0.4), (0.4, 0.4)],
+                   targets=[[2.0, 1.0, 1.0], [5.0, 0.1, -0.2]], v_max=3.0)
+    world.accel_max, world.alpha_max = 2.0, 4.0
+    assert world.dt is None
+    out = []
+    for extra in ({}, {"accel_in_output": True}):
+        ctrl = make_controller("vpfm", {"code_output_filter": True, **extra})
+        ctrl.reset(world, np.random.default_rng(0))
+        out.append(ctrl.command(world, 0.0).velocities)
+    assert np.abs(out[0]).max() > 0.1
+    np.testing.assert_array_equal(out[1], out[0])
+
+
 @pytest.mark.parametrize("offset,stopped", [(0.02, True), (0.04, False)])
 def test_stop_tolerance_is_the_stop_rules_own(offset, stopped):
     """stop_tolerance = 0.03: a robot 0.04 m from its target (converged by the scenario's
@@ -150,6 +167,20 @@ def test_stop_tolerance_is_the_stop_rules_own(offset, stopped):
     ctrl.reset(world, np.random.default_rng(0))
     xi = ctrl.command(world, 0.0).velocities
     assert world.converged()[0]
+    assert (np.abs(xi[0]).max() == 0.0) == stopped
+
+
+@pytest.mark.parametrize("phi,target,stopped", [(0.04, 0.0, False), (0.02, 0.0, True),
+                                                (-3.13, 3.14, True), (3.10, -3.14, False)])
+def test_stop_tolerance_holds_for_the_wrapped_orientation_too(phi, target, stopped):
+    """stop_tolerance = 0.03 rad on the orientation error wrapped to [-pi, pi): -3.13 vs
+    3.14 is 0.013 rad apart (stopped), 3.10 vs -3.14 is 0.043 (moves on); at the position."""
+    world = _world([[0, 0, phi], [6, 0, 0]], [(0.4, 0.4), (0.4, 0.4)],
+                   targets=[[0.0, 0.0, target], [6.0, 0.0, 0.0]])
+    ctrl = make_controller("vpfm", {"stop_when_converged": True, "stop_tolerance": 0.03})
+    ctrl.reset(world, np.random.default_rng(0))
+    assert world.converged()[0]  # within the scenario's 0.05 rad
+    xi = ctrl.command(world, 0.0).velocities
     assert (np.abs(xi[0]).max() == 0.0) == stopped
 
 
@@ -182,6 +213,26 @@ def test_fusion_with_one_weighted_point_is_the_minimum_norm_solution():
     for weight in (np.array([0.0, 3.0, 0.0, 0.0]), np.array([1.0, 3.0, 0.5, 2.0])):
         xi = fields.rigid_body_wls(points, owner, ref, vel, weight, 1)
         np.testing.assert_allclose(xi[0], lstsq(weight), rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("tiny", [1e-6, 1e-8, 1e-10])
+def test_fusion_with_a_second_point_of_tiny_weight_is_the_least_squares_solution(tiny):
+    """The public code's weights (w - 1) pass through small positive values: a robot with one
+    heavy point, one of relative weight `tiny` and the rest zero has a unique least-squares
+    solution (numpy's lstsq on W A, W b), which the normal equations H = A^T W^2 A (condition
+    ~ tiny^-2) lose or call singular."""
+    rng = np.random.default_rng(5)
+    owner = np.zeros(4, np.int64)
+    ref = np.zeros((1, 2))
+    weight = np.array([1.0, tiny, 0.0, 0.0])
+    for _ in range(20):
+        points = rng.normal(size=(4, 2)) * 0.3
+        vel = rng.normal(size=(4, 2))
+        rows = np.vstack([np.array([[1, 0, -p[1]], [0, 1, p[0]]]) * w
+                          for p, w in zip(points, weight)])
+        want = np.linalg.lstsq(rows, (vel * weight[:, None]).ravel(), rcond=None)[0]
+        xi = fields.rigid_body_wls(points, owner, ref, vel, weight, 1)
+        np.testing.assert_allclose(xi[0], want, rtol=1e-6, atol=1e-9)
 
 
 @pytest.mark.parametrize("d_hat,expected", [(0.0, 1.1), (0.15, 1.1), (2.0, 1.3), (9.0, 1.3),
@@ -347,3 +398,30 @@ def test_code_safety_push_from_the_nearest_neighbour_only_by_value():
         pushed += push > 0
         np.testing.assert_allclose(xs[p] - xd[p], push * prox.normal[r], rtol=1e-9, atol=1e-12)
     assert pushed >= 4  # robot 0 moves away from robot 1, the push acts anyway
+
+
+@pytest.mark.parametrize("method", ["vpfm", "vpf", "dsm", "safe_hdsm", "vpfm_qp"])
+@pytest.mark.parametrize("keys,field", [
+    ({"stop_when_converged": True, "stop_tolerance": -1.0}, "stop_tolerance"),
+    ({"stop_when_converged": True, "stop_tolerance": 0.0}, "stop_tolerance"),
+])
+def test_a_stop_tolerance_not_positive_is_refused(method, keys, field):
+    from coord.errors import CoordError
+
+    with pytest.raises(CoordError) as err:
+        make_controller(method, keys)
+    assert err.value.field == field
+
+
+@pytest.mark.parametrize("keys,field", [
+    ({"emergency_gamma": 1.01, "emergency_push": "code"}, "emergency_push"),  # combine product
+    ({"emergency_gamma": 1.01, "emergency_push": "code", "combine": "angle",
+      "modulation_cutoff": 1.005}, "emergency_push"),  # rows 1.005 <= Gamma < 1.01 unpushed
+])
+def test_the_code_push_needs_modulated_rows(keys, field):
+    from coord.errors import CoordError
+
+    with pytest.raises(CoordError) as err:
+        make_controller("dsm", keys)
+    assert err.value.field == field
+    make_controller("dsm", {**keys, "combine": "angle", "modulation_cutoff": 1.5})

@@ -14,6 +14,13 @@ from coord.sim.loop import run_episode
 
 ROOT = Path(__file__).resolve().parents[1]
 TIMING = {"tpi_s", "tpi_std_s"}
+# DSM under preset public_code at r = 0.1 (the code's emergency push), its keys spelled out
+DSM_CODE = {"radius": 0.1, "accel_max": 10.0, "alpha_max": 10.0, "dsm.accel_in_output": True,
+            "dsm.code_output_filter": True, "dsm.combine": "angle", "dsm.emergency_gamma": 1.01,
+            "dsm.emergency_push": "code", "dsm.fusion_weights": "code",
+            "dsm.modulation_cutoff": 1.5, "dsm.neighbor_velocity": "code",
+            "dsm.no_tail_effect": True, "dsm.radial_basis": True, "dsm.stop_tolerance": 0.03,
+            "dsm.stop_when_converged": True}
 CASES = [("table1", "vpfm", {"radius": 0.1}, "antipodal.toml"),
          ("table2", "vpfm", {"radius": 0.1}, "dense_hexagons.toml"),
          ("table2", "vpf", {"radius": 0.1}, "dense_hexagons.toml"),
@@ -29,14 +36,8 @@ CASES = [("table1", "vpfm", {"radius": 0.1}, "antipodal.toml"),
                                   "safe_hdsm.no_tail_effect": True,
                                   "safe_hdsm.radial_basis": True, "safe_hdsm.safety": "code",
                                   "safe_hdsm.stop_when_converged": True}, "dense_hexagons.toml"),
-         ("table1", "dsm", {"radius": 0.1, "accel_max": 10.0, "alpha_max": 10.0,
-                            "dsm.accel_in_output": True, "dsm.code_output_filter": True,
-                            "dsm.combine": "angle", "dsm.emergency_gamma": 1.01,
-                            "dsm.emergency_push": "code", "dsm.fusion_weights": "code",
-                            "dsm.modulation_cutoff": 1.5, "dsm.neighbor_velocity": "code",
-                            "dsm.no_tail_effect": True, "dsm.radial_basis": True,
-                            "dsm.stop_tolerance": 0.03, "dsm.stop_when_converged": True},
-          "antipodal.toml"),
+         ("table1", "dsm", DSM_CODE, "antipodal.toml"),
+         ("table2", "dsm", DSM_CODE, "dense_hexagons.toml"),
          ("table3", "vpfm", {}, "auto_assembly.toml"),
          ("table2", "vpfm_qp", {"radius": 0.4}, "dense_hexagons.toml"),
          ("table4", "vpfm_qp", {"attractors": "dynamic", "vpfm_qp.constraints": [
