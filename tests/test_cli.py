@@ -331,3 +331,17 @@ def test_bench_compares_with_the_paper_code_only_the_methods_it_has(capsys) -> N
     assert rc == 0, err
     rows = [json.loads(ln) for ln in out.splitlines() if ln.strip()]
     assert "speedup_vs_paper_code" in rows[0] and "speedup_vs_paper_code" not in rows[1]
+
+
+def test_a_reader_that_leaves_early_ends_the_cli_quietly(monkeypatch, capsys) -> None:
+    """`coord methods --json | head -c 10`: a write into the closed pipe ends the CLI with exit
+    141, stdout pointed at /dev/null (so the flush at exit raises nothing) and no traceback."""
+    def closed_pipe(args):
+        raise BrokenPipeError(32, "Broken pipe")
+
+    redirected = []
+    monkeypatch.setattr(cli, "_cmd_methods", closed_pipe)
+    monkeypatch.setattr(cli.os, "dup2", lambda fd, fd2: redirected.append(fd2))
+    monkeypatch.setattr(cli.sys, "stdout", type("Out", (), {"fileno": lambda self: 1})())
+    assert cli.main(["methods", "--json"]) == 141
+    assert redirected == [1] and capsys.readouterr().err == ""
