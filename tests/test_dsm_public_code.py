@@ -222,7 +222,8 @@ def test_three_robots_collide_only_under_the_v_max_form_of_the_push():
     for other in ({"code_output_filter": False}, {"stop_when_converged": False},
                   {"modulation_cutoff": None}, {"radial_basis": False},
                   {"no_tail_effect": False}, {"neighbor_velocity": "none"},
-                  {"combine": "linear"}):
+                  {"combine": "linear"}, {"fusion_weights": "paper"},
+                  {"accel_in_output": False}, {"stop_tolerance": None}):
         assert _squeeze(other)[0] == "converged", other
     for pair in ((0, 1), (1, 2), (0, 2)):
         assert _squeeze({"emergency_push": "v_max"}, robots=pair)[0] == "converged", pair
