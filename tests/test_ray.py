@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 from ray_head import running_head, session_members
-from test_sweep import raw_count, rows, untimed, write_experiment
+from test_sweep import CRAWL, raw_count, rows, untimed, write_experiment
 
 from coord import cli
 
@@ -58,7 +58,8 @@ def test_ray_process_and_serial_give_identical_records(tmp_path: Path, capsys,
 
 def test_ray_timeout_is_recorded_and_the_sweep_goes_on(tmp_path: Path, capsys,
                                                        local_ray) -> None:
-    exp = write_experiment(tmp_path, runs=2, radius="[0.9]", t_max="[120.0]")
+    exp = write_experiment(tmp_path, runs=2, radius="[0.9]", t_max="[600.0]",
+                           grid=CRAWL)
     db = tmp_path / "r.db"
     rc = cli.main(["sweep", exp, "--db", str(db), "--no-table", "--executor", "ray",
                    "--episode-timeout", "0.2"])

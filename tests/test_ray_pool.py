@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 from ray_head import running_head
 from test_ray import stored
-from test_sweep import raw_count, rows, untimed, write_experiment
+from test_sweep import CRAWL, raw_count, rows, untimed, write_experiment
 
 from coord import cli
 from coord.harness import ray_pool
@@ -141,7 +141,8 @@ def test_two_drivers_share_the_warm_workers_without_growing_the_pool(tmp_path: P
 
 def test_a_timeout_on_a_warm_worker_is_recorded_and_the_sweep_goes_on(tmp_path: Path, capsys,
                                                                       head: str) -> None:
-    exp = write_experiment(tmp_path, name="slow", runs=2, radius="[0.9]", t_max="[120.0]")
+    exp = write_experiment(tmp_path, name="slow", runs=2, radius="[0.9]", t_max="[600.0]",
+                           grid=CRAWL)
     db = tmp_path / "t.db"
     rc = cli.main(["sweep", exp, "--db", str(db), "--no-table", "--executor", "ray",
                    "--address", head, "--episode-timeout", "0.2"])
@@ -154,7 +155,8 @@ def test_a_timeout_on_a_warm_worker_is_recorded_and_the_sweep_goes_on(tmp_path: 
 def test_a_worker_past_its_deadline_is_killed_and_replaced(tmp_path: Path, capsys, head: str,
                                                            monkeypatch) -> None:
     monkeypatch.setattr(ray_pool, "GRACE_S", -0.2)  # the driver's deadline: at submission
-    exp = write_experiment(tmp_path, name="hard", runs=2, radius="[0.9]", t_max="[120.0]")
+    exp = write_experiment(tmp_path, name="hard", runs=2, radius="[0.9]", t_max="[600.0]",
+                           grid=CRAWL)
     db = tmp_path / "h.db"
     before = workers(head)
     rc = cli.main(["sweep", exp, "--db", str(db), "--no-table", "--executor", "ray",

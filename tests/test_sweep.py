@@ -32,7 +32,7 @@ VOLATILE = (*TIMING, "created_at", "versions", "git_rev")
 
 def write_experiment(tmp_path: Path, *, name: str = "tiny", runs: int = 6, seed: int = 11,
                      radius: str = "[0.1]", t_max: str = "[3.0]",
-                     methods: str = '["vpfm"]') -> str:
+                     methods: str = '["vpfm"]', grid: str = "") -> str:
     path = tmp_path / f"{name}.toml"
     path.write_text(f'''name = "{name}"
 description = "a tiny test sweep"
@@ -44,8 +44,13 @@ seed = {seed}
 [grid]
 radius = {radius}
 t_max = {t_max}
+{grid}
 ''')
     return str(path)
+
+
+# robots too slow to reach their targets in t_max: an episode runs every step (for timeouts)
+CRAWL = "v_max_range = [[0.02, 0.02]]"
 
 
 def sweep(capsys, exp: str, db: Path, *extra: str) -> str:

@@ -256,8 +256,10 @@ class RayExecutor:
                         del running[ref]
                         yield task, failure(TIMEOUT, f"episode exceeded the timeout of "
                                             f"{self.timeout:g} s (Ray task cancelled)")
-        finally:
-            for ref in [*running, *queued]:
+        finally:  # on a cluster, free its CPUs; a local Ray started here is shut down next
+            # (cancelling there too races replies in flight: Ray aborts on a task it no
+            # longer tracks)
+            for ref in [*running, *queued] if not self._owned else ():
                 ray.cancel(ref, force=True)
 
 
