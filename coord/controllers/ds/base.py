@@ -84,11 +84,14 @@ class DSController:
         """Per-episode state of an output stage (none by default)."""
 
     def point_velocities(self, world: World, prox) -> tuple[np.ndarray, np.ndarray]:
-        """Desired velocity and weight of every control point (1)-(14); records per robot in
+        """Desired velocity and fusion weight of every control point (1)-(14) (the weight in
+        the public code's form with `fusion_weights = "code"`); records per robot in
         `self.repelled` whether a repulsion acts on one of its points (for output stages)."""
         self.attractors = self.control_targets(world)  # the targets may move (dynamic attractors)
         xdot, weight, repelled = point_velocities(world, prox, self.attractors, self.switches)
         self.repelled = np.bincount(world.control_owner, repelled, world.n) > 0
+        if self.cfg.fusion_weights == "code":
+            weight = code_fusion_weights(weight, world.control_owner, world.n)
         return xdot, weight
 
     def control_targets(self, world: World) -> np.ndarray:
@@ -103,8 +106,6 @@ class DSController:
     def command(self, world: World, t: float) -> Command:
         prox = sense(world)
         xdot, weight = self.point_velocities(world, prox)  # (1)-(14)
-        if self.cfg.fusion_weights == "code":
-            weight = code_fusion_weights(weight, world.control_owner, world.n)
         xi = rigid_body_wls(prox.points, world.control_owner, world.poses[:, :2],
                             xdot, weight, world.n)  # (15)-(18)
         return Command(self.finish(world, limit_speed(xi, world.v_max, world.omega_max)))

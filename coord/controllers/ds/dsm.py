@@ -55,11 +55,10 @@ class DSMConfig(CodeModulation, CodeOutput):
         yield from self.output_problems()
         if self.emergency_gamma is not None and not self.emergency_gamma > 1:
             yield "emergency_gamma", f"must exceed 1, got {self.emergency_gamma}"
-        if (self.emergency_gamma is not None and self.emergency_push == "code"
-                and self.combine == "product"):
+        code_push = self.emergency_gamma is not None and self.emergency_push == "code"
+        if code_push and self.combine == "product":
             yield "emergency_push", "'code' needs combine = 'linear' or 'angle'"
-        if (self.emergency_gamma is not None and self.emergency_push == "code"
-                and self.modulation_cutoff is not None
+        if (code_push and self.modulation_cutoff is not None
                 and self.emergency_gamma > self.modulation_cutoff):
             yield "emergency_push", ("'code' pushes only where a row modulates: emergency_gamma "
                                      "must not exceed modulation_cutoff")

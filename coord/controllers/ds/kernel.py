@@ -226,7 +226,7 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
             s = code_safety_gain(gam[r], code_safety_range(d_hat[i], r_sen[i]))
             repelled[p] = s > 0.0
             rep[p, 0], rep[p, 1] = s * normal[r, 0], s * normal[r, 1]
-    if emergency_gamma > 1.0 and not emergency_code:  # DSM's emergency push (the public code's), from the nearest row
+    if emergency_gamma > 1.0 and not emergency_code:  # the v_max form of DSM's push, nearest row
         near = np.full(n_pts, -1, np.int64)
         for r in range(len(point)):
             p = point[r]

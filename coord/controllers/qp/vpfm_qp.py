@@ -32,7 +32,6 @@ from typing import Any, Literal
 import numpy as np
 
 from coord.controllers.base import Command, StepInfo, register
-from coord.controllers.ds.base import code_fusion_weights
 from coord.controllers.ds.fields import wls_system
 from coord.controllers.ds.vpfm import VPFM, VPFMConfig
 from coord.controllers.qp import constraints as blocks_
@@ -133,8 +132,6 @@ class VPFMQP(VPFM):
 
         prox = sense(world)
         xdot, weight = self.point_velocities(world, prox)  # (1)-(14)
-        if self.cfg.fusion_weights == "code":
-            weight = code_fusion_weights(weight, world.control_owner, world.n)
         h, g = wls_system(prox.points, world.control_owner, world.poses[:, :2], xdot, weight,
                           world.n)  # (15)-(18): the least squares as 0.5 x'(2H)x - (2g)'x
         nv, lay = self.n_vars, self.layout.index
