@@ -150,7 +150,9 @@ def _cmd_run(a: argparse.Namespace) -> int:
     for key, problem in getattr(ctrl.cfg, "check_scenario", lambda sc: ())(sc):
         raise CoordError(problem, file=a.scenario, field=f"--set {key}")
     ep = run_episode(sc, a.method, a.seed, ctrl_over, keep_trajectory=bool(a.plot or a.animate))
-    rec = ep.record
+    from coord.harness.provenance import platform_info
+
+    rec = {**ep.record, "platform": platform_info()}
     if a.plot:
         from coord.harness.plots import plot_episode
         plot_episode(ep, a.plot)

@@ -11,7 +11,7 @@ import pytest
 
 from coord import cli
 from coord.harness import figures, report
-from coord.harness.reproduction import BEGIN, END, splice
+from coord.harness.reproduction import BEGIN, END, header, splice
 from coord.harness.store import ResultStore
 from coord.sim.record import episode_metrics
 
@@ -120,3 +120,13 @@ def test_committed_tables_equal_the_stores_numbers(tmp_path):
                         assert row[field] == ""
                     else:
                         assert float(row[field]) == pytest.approx(float(ours[field]), rel=1e-12)
+
+
+def test_rows_from_a_modified_or_unknown_tree_are_flagged_per_table():
+    rows = [{"method": "vpfm", "params": {"radius": 0.1}, "key": f"k{i}", "git_rev": rev,
+             "record": _rec("converged", 100, i)}
+            for i, rev in enumerate(["1f0a05a", "1f0a05a+dirty", None])]
+    groups = report.group_records(rows)
+    assert groups[0]["n_dirty"] == 2
+    assert "**2 rows from a modified or unknown tree**" in header({"table1": groups})
+    assert "modified" not in header({"table1": report.group_records(rows[:1])})

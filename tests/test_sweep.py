@@ -19,6 +19,7 @@ from shapely_oracle import min_gap, posed_shapes
 from coord import cli
 from coord.controllers import base as controllers
 from coord.controllers.base import Command
+from coord.harness.provenance import platform_info
 from coord.harness.store import ResultStore
 from coord.harness.sweep import run_seed
 from coord.sim import scenarios
@@ -131,7 +132,7 @@ def test_stored_records_reproduce_with_the_stored_seed(tmp_path: Path, capsys) -
     sweep(capsys, exp, db)
     for r in rows(db):
         sc = scenarios.load(ANTIPODAL, r["params"])
-        again = run_episode(sc, "vpfm", r["seed"]).record
+        again = {**run_episode(sc, "vpfm", r["seed"]).record, "platform": platform_info()}
         assert {k: v for k, v in again.items() if k not in TIMING} == \
             {k: v for k, v in r["record"].items() if k not in TIMING}
 

@@ -86,6 +86,7 @@ def run_task(task: Task, timeout: float | None) -> dict[str, Any]:
     """Run one resolved episode; its errors and timeout become its record."""
     from coord import config
     from coord.controllers import base as controllers
+    from coord.harness.provenance import platform_info
     from coord.sim.loop import run_episode
 
     state = {"fired": False}
@@ -96,7 +97,9 @@ def run_task(task: Task, timeout: float | None) -> dict[str, Any]:
             if built != task.config:  # e.g. a cluster node with another coord version
                 return failure(FAILED, "the controller config resolves differently in this "
                                f"worker: {built} != {task.config}")
-            return run_episode(task.scenario, task.method, task.seed, task.method_params).record
+            record = run_episode(task.scenario, task.method, task.seed,
+                                 task.method_params).record
+            return {**record, "platform": platform_info()}
     except Exception as exc:  # noqa: BLE001 - one broken episode must not end the sweep
         if state["fired"] or isinstance(exc, EpisodeTimeout):
             return failure(TIMEOUT, f"episode exceeded the timeout of {timeout:g} s")

@@ -11,7 +11,6 @@ from __future__ import annotations
 import csv
 import datetime as _dt
 import math
-import platform
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +21,7 @@ except ModuleNotFoundError:  # pragma: no cover - Python 3.10
 
 from coord.errors import CoordError
 from coord.harness.metrics import aggregate
+from coord.harness.provenance import cpu_name
 from coord.harness.store import canonical_params, git_revision, package_versions
 from coord.sim.record import OUTCOMES
 
@@ -108,6 +108,11 @@ def _flat(settings: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def committed(rev: str | None) -> bool:
+    """Whether a row's git revision names a committed tree (not ``+dirty``, not unknown)."""
+    return bool(rev) and not rev.endswith("+dirty")
+
+
 def group_records(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Group store rows by (method, resolved settings), one row per episode key, and
     aggregate their ``record`` dicts (episodes that failed or timed out are counted apart:
@@ -133,7 +138,8 @@ def group_records(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
             agg[f"n_{outcome}"] = sum(1 for it in items if it["record"].get("outcome") == outcome)
         groups.append({"method": method, "params": dict(items[0]["params"]),
                        "settings": items[0].get("settings"), "agg": agg, "records": scored,
-                       "versions": versions, "git_revs": revs})
+                       "versions": versions, "git_revs": revs,
+                       "n_dirty": sum(1 for it in items if not committed(it.get("git_rev")))})
     groups.sort(key=lambda g: (g["method"], canonical_params(g["params"]),
                                canonical_params(g["settings"] or {})))
     _disambiguate(groups)
@@ -330,18 +336,6 @@ def _list_change(value: Any, default: Any) -> str | None:
     added = [f"+{e}" for e in now if e not in was]
     removed = [f"-{e}" for e in was if e not in now]
     return " ".join(added + removed) or None
-
-
-def cpu_name() -> str:
-    """The CPU's model name (or the platform's best guess)."""
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as fh:
-            for line in fh:
-                if line.lower().startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine() or "unknown"
 
 
 def _footer(groups: list[dict[str, Any]], date: str | None) -> str:
