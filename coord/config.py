@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import sys
 import types
 import typing
@@ -22,6 +23,25 @@ else:  # pragma: no cover
 from coord.errors import CoordError
 
 T = TypeVar("T")
+PLAIN_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")  # what may become a file name
+
+
+def file_name_problem(value: str) -> str | None:
+    """Why `value` cannot name an output file as it is (None when it can): a plain name of
+    letters, digits, '.', '_' and '-', starting with a letter or digit, at most 100 long."""
+    if PLAIN_NAME.fullmatch(value) and ".." not in value:
+        return None
+    return (f"{value!r} is not a plain file name (letters, digits, '.', '_', '-'; starting "
+            "with a letter or digit; at most 100 characters)")
+
+
+def output_file(directory: str | Path, name: str, suffix: str, *, field: str = "name") -> Path:
+    """``directory/name+suffix``, refused unless `name` is a plain file name, so a writer
+    never leaves `directory`."""
+    problem = file_name_problem(name)
+    if problem:
+        raise CoordError(problem, file=str(directory), field=field)
+    return Path(directory) / f"{name}{suffix}"
 
 
 def read_toml(path: str | Path) -> dict:

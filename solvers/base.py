@@ -275,9 +275,7 @@ class SolverBase:
 
     def solve_stack_result(self, stack: Any) -> Any:
         """Default: ``solve_stack``'s solutions as a ``solvers.stack.StackResult``."""
-        from solvers.stack import StackResult
-
-        return StackResult.of(self.solve_stack(stack), stack.n)
+        return stack.result(self.solve_stack(stack))
 
     def unsupported(self, reason: str) -> Solution:
         """A ``Status.UNSUPPORTED`` solution explaining why in ``info["message"]``."""

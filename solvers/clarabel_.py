@@ -163,6 +163,7 @@ class ClarabelSolver(SolverBase):
     """Clarabel interior point with per-structure caching, ``update`` and batches."""
 
     name = "clarabel"
+    status_map = _STATUS  # Clarabel's status names to ours (`clarabel_stack` reads it here)
 
     def __init__(self, settings: Settings | None = None, cache_size: int = 16) -> None:
         # 16: VPFM-QP with pruned safety rows has up to 13 structures (0-12 rows)

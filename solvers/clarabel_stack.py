@@ -100,8 +100,6 @@ def _solve_group(solver: ClarabelSolver, layout: _Layout, stack: Stack, idx: lis
     """``_solve_block``'s native calls for the group ``idx``: its cached block solver updated,
     or a new one built from the same CSC arrays ``block_diag_csc`` makes, and solved (None:
     not solved, or a status that is not ok); z is read only for ``duals``."""
-    from solvers.clarabel_ import _STATUS
-
     t0 = clock()
     k, n, r = len(idx), stack.n, layout.n_rows
     key = ("block", k) + layout.key
@@ -133,7 +131,7 @@ def _solve_group(solver: ClarabelSolver, layout: _Layout, stack: Stack, idx: lis
         solver._cache.pop(key, None)
         return None
     solve_s = clock() - t0
-    status = _STATUS.get(status_name, Status.OTHER)
+    status = solver.status_map.get(status_name, Status.OTHER)
     if not status.ok:
         return None
     return _Block(x.reshape(k, n), z, status, status_name, iters, build, solve_s, hit)

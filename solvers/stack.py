@@ -81,6 +81,10 @@ class Stack:
     def qps(self) -> list[QP]:
         return [self.qp(i) for i in range(len(self))]
 
+    def result(self, solutions: list[Solution]) -> StackResult:
+        """The solutions of this stack's problems as one ``StackResult``."""
+        return StackResult.of(solutions, self.n)
+
 
 @dataclass
 class StackResult:

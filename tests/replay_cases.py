@@ -2,7 +2,7 @@
 
 Run as a script (`python tests/replay_cases.py`) it adds this machine class's records of these
 episodes to `tests/data/replay_records.json`, the reference that `test_replay.py` compares
-with exactly on a machine of that class (`coord.harness.provenance`).
+with exactly on a machine of that class (`coord.experiments.provenance`).
 """
 
 from __future__ import annotations
@@ -60,8 +60,8 @@ def stored_rows(store: Any, case: tuple) -> list[dict[str, Any]]:
 
 def replay(case: tuple, seed: int) -> dict[str, Any]:
     """The case's episode of `seed` run again, as a sweep's worker runs it."""
+    from coord.experiments.run import run_episode
     from coord.sim import scenarios
-    from coord.sim.loop import run_episode
 
     _, method, params, scenario = case
     prefix = f"{method}."
@@ -81,8 +81,8 @@ def comparable(record: dict[str, Any]) -> dict[str, Any]:
 
 
 def main() -> int:
-    from coord.harness.provenance import platform_info
-    from coord.harness.store import ResultStore
+    from coord.experiments.provenance import platform_info
+    from coord.experiments.store.results import ResultStore
 
     info = platform_info()
     reference = json.loads(REFERENCE.read_text()) if REFERENCE.is_file() else {}

@@ -140,7 +140,7 @@ def test_random_disturbance_schedules_are_seeded():
 def test_recovery_time_is_measured_from_the_end_of_the_event():
     sc = scenarios.load(ROOM, {"events": [{"kind": "push", "piece": 0, "t": 40.0,
                                            "duration": 1.0, "speed": 0.3, "angle": 0.0}]})
-    from coord.sim.loop import run_episode
+    from coord.experiments.run import run_episode
 
     rec = run_episode(sc, "vpfm", 1).record
     assert rec["outcome"] == "converged" and rec["t_conv_s"] > 41.0
@@ -174,8 +174,8 @@ def test_bad_input_is_one_line_naming_file_field_and_problem(path, sets, field, 
 def test_the_animation_has_the_expected_number_of_frames(tmp_path):
     from PIL import Image
 
-    from coord.harness.animate import animate_episode, frame_steps
-    from coord.sim.loop import run_episode
+    from coord.analysis.animate import animate_episode, frame_steps
+    from coord.experiments.run import run_episode
 
     sc = scenarios.load(CLEAR, {"t_max": 1.0, "attractors": "dynamic"})
     ep = run_episode(sc, "vpfm", 3, keep_trajectory=True)
@@ -205,7 +205,7 @@ def test_cli_run_with_json_and_animate(tmp_path, capsys):
 
 
 def test_bench_has_the_clear_way_case():
-    from coord.harness import bench
+    from coord.diagnostics import bench
 
     (case,) = bench.select_cases(["clear_way_18"])
     row = bench.time_case(case, "vpfm", steps=5)

@@ -136,6 +136,6 @@ def test_a_ray_worker_solves_the_robots_in_turn(monkeypatch):
     import sys
 
     monkeypatch.setenv(pool.ENV, "auto")
-    monkeypatch.delitem(sys.modules, "coord.harness.ray_worker", raising=False)
-    importlib.import_module("coord.harness.ray_worker")  # what a Ray worker imports first
+    monkeypatch.delitem(sys.modules, "coord.experiments.executors.ray_worker", raising=False)
+    importlib.import_module("coord.experiments.executors.ray_worker")  # what a Ray worker imports first
     assert pool.worker_count(10) == 1

@@ -10,7 +10,7 @@ import pytest
 from shapely_oracle import min_gap, posed_shapes
 
 from coord import cli
-from coord.harness.store import ResultStore
+from coord.experiments.store.results import ResultStore
 from coord.sim import scenarios
 
 ROOT = Path(__file__).resolve().parents[1]

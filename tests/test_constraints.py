@@ -349,7 +349,7 @@ def test_bad_blocks_are_one_error_naming_the_field(entry, field, problem):
 
 
 def test_a_wheel_limit_below_the_scenarios_v_max_is_refused_before_running(tmp_path):
-    from coord.harness.sweep import load_experiment
+    from coord.experiments.sweep import load_experiment
     exp = tmp_path / "exp.toml"
     exp.write_text(f'name = "t"\nscenario = "{_scenario_path()}"\nmethods = ["vpfm_qp"]\n'
                    'runs = 1\nseed = 0\n[method_params.vpfm_qp]\n'

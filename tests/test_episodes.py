@@ -12,11 +12,11 @@ from test_sweep import ANTIPODAL, rows, write_experiment
 
 from coord import cli
 from coord.controllers import base as controllers
-from coord.harness import episodes
-from coord.harness.episodes import Job, canonical_json, resolve
-from coord.harness.migrate import untimed
-from coord.harness.store import LEGACY_SCHEMA, canonical_params
-from coord.harness.sweep import run_seed
+from coord.experiments import episodes
+from coord.experiments.episodes import Job, canonical_json, resolve
+from coord.experiments.store.migrate import untimed
+from coord.experiments.store.results import LEGACY_SCHEMA, canonical_params
+from coord.experiments.sweep import run_seed
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -10,7 +10,7 @@ import solvers
 from coord.controllers import make_controller
 from coord.controllers.qp.constraints.barrier import nearest
 from coord.controllers.qp.constraints.robots import nearest_pairs
-from coord.harness.bench import SCENARIOS
+from coord.diagnostics.bench import SCENARIOS
 from coord.sim import scenarios
 from coord.sim.proximity import point_pairs, sense
 from solvers.stack import Stack

@@ -8,7 +8,8 @@ from pathlib import Path
 import pytest
 
 from coord.controllers import make_controller
-from coord.sim import loop, scenarios
+from coord.experiments import run as loop
+from coord.sim import scenarios
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -1,4 +1,4 @@
-"""Tests for coord.sim.record and coord.harness.metrics: per-episode records and Sec. IV-A aggregates."""
+"""Tests for coord.sim.record and coord.analysis.metrics: per-episode records and Sec. IV-A aggregates."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.stats import binomtest
 
+from coord.analysis.metrics import aggregate, mean_std, wilson_interval
 from coord.errors import CoordError
-from coord.harness.metrics import aggregate, mean_std, wilson_interval
 from coord.sim.record import RECORD_KEYS, episode_metrics
 
 

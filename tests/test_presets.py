@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from coord import cli, presets
+from coord.analysis import tables
 from coord.controllers import base as controllers
 from coord.controllers import make_controller
 from coord.errors import CoordError
-from coord.harness import report
-from coord.harness.store import ResultStore
-from coord.harness.sweep import jobs, load_experiment, sweep
+from coord.experiments.store.results import ResultStore
+from coord.experiments.sweep import jobs, load_experiment, sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -78,9 +78,9 @@ def test_stored_parameters_are_explicit_and_the_label_names_the_preset(tmp_path)
     assert params["dsm.emergency_gamma"] == 1.01 and params["dsm.radial_basis"] is True
     assert params["accel_max"] == 5.0 and params["alpha_max"] == 10.0  # the grid key wins
     assert params["dsm.combine"] == "linear" and params["dsm.preset"] == "public_code"
-    group = report.group_records(rows)
+    group = tables.group_records(rows)
     other = {**group[0], "params": {"t_max": 0.5}}
-    md = report.markdown_table("tiny", [group[0], other], {})
+    md = tables.markdown_table("tiny", [group[0], other], {})
     line = next(x for x in md.splitlines() if "preset" in x)
     assert "preset=public_code" in line and "combine=linear" in line
     assert "radial_basis" not in line and "alpha_max" not in line and "accel_max=5.0" in line
@@ -148,6 +148,6 @@ def test_a_label_names_a_preset_its_explicit_keys_spell_out(tmp_path):
     group = {"method": "dsm", "params": explicit, "agg": {"n": 0},
              "settings": {"method": "dsm", "scenario": scen, "config": config}}
     other = {**group, "params": {}, "settings": {"method": "dsm", "scenario": {}, "config": {}}}
-    md = report.markdown_table("tiny", [group, other], {})
+    md = tables.markdown_table("tiny", [group, other], {})
     line = next(x for x in md.splitlines() if "preset" in x)
     assert "DSM (preset=public_code, emergency_gamma=off)" in line

@@ -9,9 +9,9 @@ import sys
 
 import pytest
 
-from coord.harness.provenance import CLASS_FIELDS, machine_class, platform_info
+from coord.experiments.provenance import CLASS_FIELDS, machine_class, platform_info
 
-SNIPPET = ("import json; from coord.harness.provenance import platform_info; "
+SNIPPET = ("import json; from coord.experiments.provenance import platform_info; "
            "print(json.dumps(platform_info()))")
 
 

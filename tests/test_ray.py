@@ -26,7 +26,7 @@ ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
 
 @pytest.fixture(scope="module")
 def local_ray(tmp_path_factory: pytest.TempPathFactory):
-    from coord.harness.executors_ray import ENV as RAY_ENV
+    from coord.experiments.executors.ray_executor import ENV as RAY_ENV
 
     ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False,
              _temp_dir=str(tmp_path_factory.mktemp("ray")), runtime_env={"env_vars": RAY_ENV})
@@ -74,8 +74,8 @@ def test_an_episode_done_in_time_is_not_a_timeout_when_the_driver_looks_late(
     deadline): the second's record must be its own, not a timeout."""
     from test_ray_pool import tasks_of
 
-    from coord.harness import executors_ray
-    from coord.harness.executors import run_task
+    from coord.experiments.executors import ray_executor as executors_ray
+    from coord.experiments.executors.task import run_task
 
     monkeypatch.setattr(executors_ray, "GRACE_S", 0.0)  # the driver's deadline: the timeout
     tasks = tasks_of(write_experiment(tmp_path, name="late", runs=2, t_max="[1.0]"))
@@ -132,7 +132,7 @@ def test_two_node_cluster_with_a_node_removed_mid_sweep(tmp_path: Path, capsys,
                                                         warm: bool) -> None:
     from ray.cluster_utils import Cluster
 
-    from coord.harness.executors_ray import ENV as RAY_ENV
+    from coord.experiments.executors.ray_executor import ENV as RAY_ENV
 
     if ray.is_initialized():
         ray.shutdown()
@@ -224,7 +224,7 @@ def ray_head():
 PROBE = """
 import ctypes, sys, ray
 ray.init(address=sys.argv[1], log_to_driver=False)
-from coord.harness.ray_worker import prime
+from coord.experiments.executors.ray_worker import prime
 
 @ray.remote(num_cpus=1)
 def threads():

@@ -1,4 +1,4 @@
-"""Warm Ray workers kept between sweeps on a cluster (`coord/harness/ray_pool.py`): reuse,
+"""Warm Ray workers kept between sweeps on a cluster (`coord/experiments/executors/ray_pool.py`): reuse,
 records, leases, timeouts, lost workers, a killed driver, idle exit and the code fingerprint."""
 
 from __future__ import annotations
@@ -18,9 +18,9 @@ from test_ray import stored
 from test_sweep import CRAWL, raw_count, rows, untimed, write_experiment
 
 from coord import cli
-from coord.harness import ray_pool
-from coord.harness.executors import run_task
-from coord.harness.warm_worker import LEASE_S, Lease, code_fingerprint
+from coord.experiments.executors import ray_pool
+from coord.experiments.executors.task import run_task
+from coord.experiments.executors.warm_worker import LEASE_S, Lease, code_fingerprint
 
 ray = pytest.importorskip("ray")
 ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
@@ -254,8 +254,8 @@ def test_a_warm_worker_whose_code_changed_on_disk_serves_no_driver(tmp_path: Pat
 
 def tasks_of(exp: str) -> list:
     """The resolved episodes of the experiment file `exp`."""
-    from coord.harness.episodes import resolve
-    from coord.harness.sweep import jobs, load_experiment
+    from coord.experiments.episodes import resolve
+    from coord.experiments.sweep import jobs, load_experiment
 
     return [resolve(job) for job in jobs(*load_experiment(exp))]
 

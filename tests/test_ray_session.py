@@ -14,12 +14,13 @@ import pytest
 from test_sweep import rows, write_experiment
 
 from coord import cli
-from coord.harness import executors_ray, ray_worker
+from coord.experiments.executors import ray_executor as executors_ray
+from coord.experiments.executors import ray_worker
 
 BLAS_THREADS = """
 import ctypes, sys
 {before}
-import coord.harness.ray_worker as w
+import coord.experiments.executors.ray_worker as w
 import numpy
 libs = sorted({{l.split()[-1] for l in open("/proc/self/maps") if "openblas" in l.lower()}})
 lib = ctypes.CDLL(libs[0])

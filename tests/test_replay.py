@@ -1,6 +1,6 @@
 """`coord` behaves as before on the same inputs: stored episodes of results/results.db run again.
 
-What reproducibility means here (`coord.harness.provenance`): on one machine class an episode
+What reproducibility means here (`coord.experiments.provenance`): on one machine class an episode
 runs again to the same record, bit for bit; across classes (another SIMD level or BLAS kernel)
 the chaotic closed loop lets single episodes drift apart, while the statistics of many runs
 agree. So each stored episode is compared exactly with a record of this machine's class (its
@@ -19,8 +19,8 @@ import pytest
 from replay_cases import CASES, REFERENCE, ROOT, comparable, replay, stored_rows
 from scipy import stats
 
-from coord.harness.provenance import platform_info
-from coord.harness.store import ResultStore
+from coord.experiments.provenance import platform_info
+from coord.experiments.store.results import ResultStore
 
 STAT_CASES = CASES[:3]  # cheap configurations (about 0.3 s an episode)
 STAT_RUNS = 20

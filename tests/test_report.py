@@ -1,4 +1,4 @@
-"""Tests for coord.harness.report: paper tables, Markdown layout, CSV."""
+"""Tests for coord.analysis.tables: paper tables, Markdown layout, CSV."""
 
 from __future__ import annotations
 
@@ -8,9 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coord.errors import CoordError
-from coord.harness.metrics import aggregate
-from coord.harness.report import (
+from coord.analysis.metrics import aggregate
+from coord.analysis.tables import (
     PAPER_TABLES_PATH,
     group_records,
     load_paper_tables,
@@ -18,6 +17,7 @@ from coord.harness.report import (
     method_display,
     write_csv,
 )
+from coord.errors import CoordError
 from coord.sim.record import episode_metrics
 
 VERSIONS = {"python": "3.11.9", "numpy": "2.0.0", "scipy": "1.14.0", "shapely": "2.0.6",
@@ -194,7 +194,7 @@ def test_table5_rows_are_the_use_case_of_the_runs_parameters(paper: dict) -> Non
 
 
 def test_a_list_setting_is_labelled_by_its_change_from_the_default():
-    from coord.harness.report import _default, _list_change
+    from coord.analysis.tables import _default, _list_change
 
     default = _default("vpfm_qp", "constraints")
     assert "robots" in default

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from coord.harness.metrics import aggregate
-from coord.harness.store import ResultStore
-from coord.harness.sweep import sweep
+from coord.analysis.metrics import aggregate
+from coord.experiments.store.results import ResultStore
+from coord.experiments.sweep import sweep
 
 pytestmark = pytest.mark.slow
 

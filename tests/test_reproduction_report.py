@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from coord import cli
-from coord.harness import figures, report
-from coord.harness.reproduction import BEGIN, END, header, splice
-from coord.harness.store import ResultStore
+from coord.analysis import figures, tables
+from coord.analysis.reproduction import BEGIN, END, header, splice
+from coord.experiments.store.results import ResultStore
 from coord.sim.record import episode_metrics
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -107,12 +107,12 @@ def test_committed_tables_equal_the_stores_numbers(tmp_path):
     shutil.copy(ROOT / "results" / "results.db", db)
     with ResultStore(db) as st:
         for tid in st.tables():
-            groups = report.group_records(st.records(table=tid))
+            groups = tables.group_records(st.records(table=tid))
             with open(ROOT / "results" / f"{tid}.csv", encoding="utf-8") as fh:
                 committed = list(csv.DictReader(fh))
             assert len(committed) == len(groups), f"{tid}: rerun coord report"
             for g, row in zip(groups, committed):
-                ours = report.csv_row(g)
+                ours = tables.csv_row(g)
                 assert row["params"] == ours["params"]
                 for field in ("n", "scr", "coll", "dead", "rcr", "dist_ratio_mean",
                               "t_conv_mean"):
@@ -126,7 +126,7 @@ def test_rows_from_a_modified_or_unknown_tree_are_flagged_per_table():
     rows = [{"method": "vpfm", "params": {"radius": 0.1}, "key": f"k{i}", "git_rev": rev,
              "record": _rec("converged", 100, i)}
             for i, rev in enumerate(["1f0a05a", "1f0a05a+dirty", None])]
-    groups = report.group_records(rows)
+    groups = tables.group_records(rows)
     assert groups[0]["n_dirty"] == 2
     assert "**2 rows from a modified or unknown tree**" in header({"table1": groups})
-    assert "modified" not in header({"table1": report.group_records(rows[:1])})
+    assert "modified" not in header({"table1": tables.group_records(rows[:1])})

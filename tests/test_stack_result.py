@@ -9,9 +9,9 @@ import pytest
 import solvers
 from coord import cli
 from coord.controllers import make_controller
+from coord.diagnostics import bench
+from coord.diagnostics.bench import SCENARIOS
 from coord.errors import CoordError
-from coord.harness import bench
-from coord.harness.bench import SCENARIOS
 from coord.sim import scenarios
 from solvers.clarabel_ import clarabel_settings
 from solvers.stack import SharedCones, Stack, StackResult

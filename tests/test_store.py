@@ -1,4 +1,4 @@
-"""Tests for coord.harness.store: round trip, resume, crash safety, schema checks."""
+"""Tests for coord.experiments.store.results: round trip, resume, crash safety, schema checks."""
 
 from __future__ import annotations
 
@@ -14,7 +14,12 @@ import numpy as np
 import pytest
 
 from coord.errors import CoordError
-from coord.harness.store import ResultStore, canonical_params, git_revision, package_versions
+from coord.experiments.store.results import (
+    ResultStore,
+    canonical_params,
+    git_revision,
+    package_versions,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -135,7 +140,7 @@ def test_resume_semantics(tmp_path: Path) -> None:
 
 WRITER = textwrap.dedent("""
     import sys, time
-    from coord.harness.store import ResultStore
+    from coord.experiments.store.results import ResultStore
     store = ResultStore(sys.argv[1])
     for run in range(int(sys.argv[2])):
         store.put("crash", "crash", 'crash|vpfm|{"radius":0.1}|' + str(run), "vpfm",

@@ -19,11 +19,11 @@ from shapely_oracle import min_gap, posed_shapes
 from coord import cli
 from coord.controllers import base as controllers
 from coord.controllers.base import Command
-from coord.harness.provenance import platform_info
-from coord.harness.store import ResultStore
-from coord.harness.sweep import run_seed
+from coord.experiments.provenance import platform_info
+from coord.experiments.run import run_episode
+from coord.experiments.store.results import ResultStore
+from coord.experiments.sweep import run_seed
 from coord.sim import scenarios
-from coord.sim.loop import run_episode
 
 ROOT = Path(__file__).resolve().parents[1]
 ANTIPODAL = ROOT / "scenarios" / "antipodal.toml"

@@ -21,8 +21,8 @@ from test_sweep import ANTIPODAL, rows, write_experiment
 from coord import cli
 from coord.controllers import base as controllers
 from coord.controllers.base import Command
-from coord.harness import store as store_module
-from coord.harness.sweep import run_seed
+from coord.experiments.store import results as store_module
+from coord.experiments.sweep import run_seed
 
 ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
 
@@ -120,9 +120,9 @@ def test_a_stalling_controller_times_out_and_the_sweep_finishes(tmp_path: Path, 
 
 def test_a_stall_the_watchdog_cannot_interrupt_is_killed(tmp_path: Path, capsys, stall,
                                                          monkeypatch: pytest.MonkeyPatch) -> None:
-    from coord.harness import executors
+    from coord.experiments.executors import local
 
-    monkeypatch.setattr(executors, "GRACE_S", 0.5)
+    monkeypatch.setattr(local, "GRACE_S", 0.5)
     exp = write_experiment(tmp_path, runs=1, methods='["stall"]')
     Path(exp).write_text(Path(exp).read_text() + "[method_params.stall]\nblock_alarm = true\n")
     db = tmp_path / "r.db"
@@ -297,7 +297,7 @@ class _Mark:
 def test_a_fatal_store_error_cancels_the_queued_work(tmp_path: Path, capsys,
                                                      monkeypatch: pytest.MonkeyPatch) -> None:
     from coord.errors import CoordError
-    from coord.harness.store import ResultStore
+    from coord.experiments.store.results import ResultStore
 
     monkeypatch.setitem(controllers._REGISTRY, "mark", (_Mark, _MarkConfig))
     marks = tmp_path / "started.txt"

@@ -20,11 +20,9 @@ from typing import Any
 
 import numpy as np
 
-from coord.controllers import Controller, make_controller
-from coord.controllers.base import release
 from coord.sim import record as records
-from coord.sim import scenarios
 from coord.sim.collision import TOUCH_TOL, CollisionWorld
+from coord.sim.protocol import Controller
 from coord.sim.world import World
 
 
@@ -39,23 +37,6 @@ class Episode:
     targets: np.ndarray | None = None   # (T + 1, N, 3) targets, with the trajectory
     user: np.ndarray | None = None      # (T + 1, 2) the user's centre, with the trajectory
     contact: tuple[str, int, int] | None = None  # (kind, robot, other) of the collision
-
-
-def run_episode(scenario: scenarios.Scenario, method: str, seed: int,
-                controller_overrides: dict[str, Any] | None = None, *,
-                keep_trajectory: bool = False) -> Episode:
-    """Run one seeded episode of `method` on `scenario`."""
-    rng = np.random.default_rng(seed)
-    world = scenarios.build(scenario, rng)
-    controller = make_controller(method, controller_overrides)
-    try:
-        controller.reset(world, rng)
-        episode = simulate(world, controller, scenario.dt, scenario.steps,
-                           keep_trajectory=keep_trajectory)
-    finally:
-        release(controller)
-    episode.record.update(method=method, seed=int(seed), n_robots=world.n)
-    return episode
 
 
 def simulate(world: World, controller: Controller, dt: float, steps: int, *,

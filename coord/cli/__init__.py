@@ -110,7 +110,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _cmd_methods(a: argparse.Namespace) -> int:
-    from coord.harness import methods
+    from coord.controllers import catalog as methods
 
     _print_rows(methods.describe_methods(), a.json, methods.format_methods)
     return 0
@@ -140,8 +140,8 @@ def _split_overrides(sets: list[str], method: str, scenario_path: str):
 
 def _cmd_run(a: argparse.Namespace) -> int:
     from coord.controllers import base, make_controller
+    from coord.experiments.run import run_episode
     from coord.sim import scenarios
-    from coord.sim.loop import run_episode
 
     base.config_class(a.method)  # unknown method: clear error before anything runs
     scen_over, ctrl_over = _split_overrides(a.set, a.method, a.scenario)
@@ -150,14 +150,14 @@ def _cmd_run(a: argparse.Namespace) -> int:
     for key, problem in getattr(ctrl.cfg, "check_scenario", lambda sc: ())(sc):
         raise CoordError(problem, file=a.scenario, field=f"--set {key}")
     ep = run_episode(sc, a.method, a.seed, ctrl_over, keep_trajectory=bool(a.plot or a.animate))
-    from coord.harness.provenance import platform_info
+    from coord.experiments.provenance import platform_info
 
     rec = {**ep.record, "platform": platform_info()}
     if a.plot:
-        from coord.harness.plots import plot_episode
+        from coord.analysis.plots import plot_episode
         plot_episode(ep, a.plot)
     if a.animate:
-        from coord.harness.animate import animate_episode
+        from coord.analysis.animate import animate_episode
         animate_episode(ep, a.animate)
     if a.json:
         print(json.dumps(rec))
@@ -171,10 +171,11 @@ def _cmd_run(a: argparse.Namespace) -> int:
 
 def _tables(db: str, experiments: list[str] | None, out: str | None,
             max_runs: int | None = None) -> str:
-    from coord.harness import report
-    from coord.harness.store import ResultStore
+    from coord import config
+    from coord.analysis import tables
+    from coord.experiments.store.results import ResultStore
 
-    paper = report.load_paper_tables()
+    paper = tables.load_paper_tables()
     parts = []
     if out and Path(out).exists() and not Path(out).is_dir():
         raise CoordError("exists and is not a directory", file=out, field="--out")
@@ -183,7 +184,7 @@ def _tables(db: str, experiments: list[str] | None, out: str | None,
         if not names:
             raise CoordError("the results database holds no experiments yet (run coord sweep)",
                              file=db)
-        tables: dict[str, list[dict]] = {}
+        by_table: dict[str, list[dict]] = {}
         for name in names:  # a paper table's id or an experiment's name
             rows = store.records(table=name) or store.records(name)
             rows = [r for r in rows if max_runs is None or r["run"] < max_runs]
@@ -191,26 +192,27 @@ def _tables(db: str, experiments: list[str] | None, out: str | None,
                 raise CoordError(f"no results for experiment {name!r} (have: "
                                  f"{', '.join(store.experiments()) or 'none'})", file=db)
             for r in rows:
-                tables.setdefault(r["table_id"], []).append(r)
-        for table_id, rows in tables.items():
-            groups = report.group_records(rows)
-            md = report.markdown_table(table_id, groups, paper)
+                by_table.setdefault(r["table_id"], []).append(r)
+        for table_id, rows in by_table.items():
+            groups = tables.group_records(rows)
+            md = tables.markdown_table(table_id, groups, paper)
             parts.append(md)
             if out:
                 try:
+                    md_path = config.output_file(out, table_id, ".md", field="table")
                     Path(out).mkdir(parents=True, exist_ok=True)
-                    (Path(out) / f"{table_id}.md").write_text(md + "\n")
+                    md_path.write_text(md + "\n")
                 except OSError as exc:
                     raise CoordError(f"cannot write: {exc.strerror or exc}", file=out,
                                      field="--out") from None
-                report.write_csv(groups, Path(out) / f"{table_id}.csv")
+                tables.write_csv(groups, config.output_file(out, table_id, ".csv", field="table"))
     return "\n\n".join(parts)
 
 
 def _cmd_sweep(a: argparse.Namespace) -> int:
     import math
 
-    from coord.harness import executors
+    from coord.experiments.executors import registry as executors
 
     if a.runs is not None and a.runs < 1:
         raise CoordError(f"--runs must be at least 1, got {a.runs}")
@@ -232,8 +234,8 @@ def _cmd_sweep(a: argparse.Namespace) -> int:
     executor = executors.make_executor(name, jobs=a.jobs, timeout=a.episode_timeout,
                                        address=a.address, keep_warm=keep_warm)
     with executors.session(executor):  # Ray starts while the rest is imported and resolved
-        from coord.harness.store import ResultStore
-        from coord.harness.sweep import load_experiment, sweep
+        from coord.experiments.store.results import ResultStore
+        from coord.experiments.sweep import load_experiment, sweep
 
         tables, failed = [], []
         for path in a.experiments:
@@ -253,7 +255,7 @@ def _cmd_sweep(a: argparse.Namespace) -> int:
 
 
 def _cmd_migrate(a: argparse.Namespace) -> int:
-    from coord.harness.migrate import migrate
+    from coord.experiments.store.migrate import migrate
 
     rep = migrate(a.source, a.experiments, a.into, skip_unclaimed=a.skip_unclaimed,
                   keep_unclaimed=a.keep_unclaimed)
@@ -272,7 +274,7 @@ def _cmd_table(a: argparse.Namespace) -> int:
 
 
 def _cmd_report(a: argparse.Namespace) -> int:
-    from coord.harness.reproduction import write_report
+    from coord.analysis.reproduction import write_report
 
     if not Path(a.db).exists():
         raise CoordError("no such results database", file=a.db)
@@ -293,7 +295,7 @@ def _print_rows(rows: list[dict], as_json: bool, fmt) -> None:
 def _cmd_bench(a: argparse.Namespace) -> int:
     from coord import config
     from coord.controllers import base, make_controller
-    from coord.harness import bench
+    from coord.diagnostics import bench
 
     if not 1 <= a.steps <= 100_000:
         raise CoordError(f"--steps must be between 1 and 100000, got {a.steps}")
@@ -312,7 +314,7 @@ def _cmd_bench(a: argparse.Namespace) -> int:
                              file=err.file) from None
     cases = bench.select_cases(a.case)
     if a.blocks:
-        from coord.harness import block_costs
+        from coord.diagnostics import block_costs
 
         rows = [r for case in cases for r in block_costs.block_costs(case, a.steps)]
         _print_rows(rows, a.json, block_costs.format_rows)
@@ -325,7 +327,7 @@ def _cmd_profile(a: argparse.Namespace) -> int:
     if a.controller == "cbf_mpc":
         return _cmd_profile_nlp(a)
     import solvers
-    from coord.harness import profile
+    from coord.diagnostics import profile
 
     a.steps = 40 if a.steps is None else a.steps
 
@@ -341,7 +343,7 @@ def _cmd_profile(a: argparse.Namespace) -> int:
 
 
 def _cmd_profile_nlp(a: argparse.Namespace) -> int:
-    from coord.harness import profile_nlp
+    from coord.diagnostics import profile_nlp
 
     names = [v[0] for v in profile_nlp.VARIANTS]
     for name in a.backend or []:
@@ -388,7 +390,3 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if main_thread:
             signal.signal(signal.SIGTERM, previous)
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())

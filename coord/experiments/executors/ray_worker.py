@@ -34,7 +34,7 @@ os.environ["COORD_NLP_WORKERS"] = "1"  # coord.controllers.cbf_mpc.pool.ENV
 def prime() -> int:
     """Import what an episode needs (numba, numpy, the controllers); the worker's pid."""
     import coord.controllers
-    import coord.harness.executors
+    import coord.experiments.executors.task
     import coord.sim.loop  # noqa: F401
 
     return os.getpid()
@@ -42,7 +42,7 @@ def prime() -> int:
 
 def episode(task: Any, timeout: float | None) -> dict[str, Any]:
     """One episode's record (`executors.run_task`)."""
-    from coord.harness.executors import FAILED, failure, run_task
+    from coord.experiments.executors.task import FAILED, failure, run_task
 
     if not PINNED:
         return failure(FAILED, "numpy was loaded in this Ray worker before its BLAS thread "

@@ -1,11 +1,11 @@
 """Two code trees timed step by step on the same closed loop (what whole `coord bench` runs,
 whose medians swing by tens of percent on this machine, cannot resolve).
 
-    OPENBLAS_NUM_THREADS=1 python results/lockstep_bench.py OLD_TREE NEW_TREE \
+    OPENBLAS_NUM_THREADS=1 python benchmarks/lockstep_bench.py OLD_TREE NEW_TREE \
         [--case lattice_200] [--method vpfm_qp] [--steps 200] [--turn 10]
 
 Each tree (a directory holding `coord/`, e.g. `git archive REV | tar -x -C DIR`) runs in a
-process of its own the bench's closed loop of `--case` (`coord.harness.bench`: seed 0, one
+process of its own the bench's closed loop of `--case` (`coord.diagnostics.bench`: seed 0, one
 warm-up call, the world stepped, the scenario's processes run) under `--method` with its
 default config. The two take turns of `--turn` steps, which one goes first alternating, so
 both meet the same machine within a fraction of a second; both see the same states as long as
@@ -27,7 +27,7 @@ WORKER = r"""
 import json, sys, time
 import numpy as np
 from coord.controllers import make_controller
-from coord.harness import bench
+from coord.diagnostics import bench
 from coord.sim import scenarios
 case = {c.name: c for c in bench.CASES}[sys.argv[1]]
 sc = scenarios.load(bench.SCENARIOS / case.scenario, case.overrides)

@@ -2,16 +2,16 @@
 code's acceleration limit (10 m/s^2, 10 rad/s^2): the evidence behind results/README.md's
 lead finding. Runs 10 seeded episodes per case (the sweeps' seeds); about 20 s.
 
-    OPENBLAS_NUM_THREADS=1 python results/reversals.py
+    OPENBLAS_NUM_THREADS=1 python benchmarks/reversals.py
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from coord.harness.sweep import run_seed
+from coord.experiments.run import run_episode
+from coord.experiments.sweep import run_seed
 from coord.sim import scenarios
-from coord.sim.loop import run_episode
 
 CASES = (("scenarios/antipodal.toml", {"radius": 0.9}),
          ("scenarios/dense_hexagons.toml", {"radius": 0.4}))

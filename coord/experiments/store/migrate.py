@@ -26,9 +26,15 @@ from pathlib import Path
 from typing import Any
 
 from coord.errors import CoordError
-from coord.harness.episodes import Job, Resolver, Task
-from coord.harness.store import TABLE, ResultStore, canonical_params, is_legacy, table_info
-from coord.harness.sweep import Experiment, jobs, load_experiment, run_seed
+from coord.experiments.episodes import Job, Resolver, Task
+from coord.experiments.store.results import (
+    TABLE,
+    ResultStore,
+    canonical_params,
+    is_legacy,
+    table_info,
+)
+from coord.experiments.sweep import Experiment, jobs, load_experiment, run_seed
 from coord.presets import PRESET_KEY
 
 TIMING = ("tpi_s", "tpi_std_s")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import datetime as _dt
+import importlib.resources
 import math
 from pathlib import Path
 from typing import Any
@@ -19,13 +20,14 @@ try:
 except ModuleNotFoundError:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
+from coord.analysis.metrics import aggregate
 from coord.errors import CoordError
-from coord.harness.metrics import aggregate
-from coord.harness.provenance import cpu_name
-from coord.harness.store import canonical_params, git_revision, package_versions
+from coord.experiments.provenance import cpu_name
+from coord.experiments.store.results import canonical_params, git_revision, package_versions
 from coord.sim.record import OUTCOMES
 
-PAPER_TABLES_PATH = Path(__file__).resolve().parents[2] / "results" / "paper_tables.toml"
+# the paper's Tables I-V, package data (an installed wheel holds it too)
+PAPER_TABLES_PATH = Path(str(importlib.resources.files("coord") / "data" / "paper_tables.toml"))
 METHOD_NAMES = {"polytopic_vo": "Polytopic-VO", "cbf_mpc": "CBF-MPC", "dsm": "DSM", "vpf": "VPF",
                 "safe_hdsm": "Safe-HDSM", "vpfm": "VPFM", "vpfm_qp": "VPFM-QP"}
 KEY_PARAMS = {"radius_m": "radius", "density_pct": "density"}

@@ -18,7 +18,7 @@ import numpy as np
 from coord.controllers import make_controller
 from coord.controllers.qp import constraints
 from coord.controllers.qp.vpfm_qp import DEFAULT_CONSTRAINTS
-from coord.harness.bench import SCENARIOS, Case
+from coord.diagnostics.bench import SCENARIOS, Case
 from coord.sim import scenarios
 
 LIMITS = {"accel_max": 10.0, "alpha_max": 10.0}

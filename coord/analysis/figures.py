@@ -1,5 +1,5 @@
 """Figures of the reproduction report, per paper table, drawn from grouped store rows
-(`report.group_records`, which carry each group's episode ``records``) and the paper's rows.
+(`tables.group_records`, which carry each group's episode ``records``) and the paper's rows.
 
 - ``outcomes``: stacked bars of converged / deadlock / collision per configuration and key
   value, each segment with its 95 % Wilson interval, the paper's values as markers beside ours;
@@ -17,9 +17,10 @@ from typing import Any
 
 import numpy as np
 
+from coord import config
+from coord.analysis.metrics import wilson_interval
+from coord.analysis.tables import KEY_PARAMS, key_value, method_display
 from coord.errors import CoordError
-from coord.harness.metrics import wilson_interval
-from coord.harness.report import KEY_PARAMS, key_value, method_display
 
 OUTCOME_COLORS = {"converged": "#4c9a2a", "deadlock": "#f0a030", "collision": "#c8372d"}
 PAIRED_MIN_SCR = 0.5  # configurations converging in fewer than half of their runs stay out of
@@ -301,7 +302,7 @@ def write_figures(table_id: str, groups: list[dict[str, Any]], table: dict[str, 
     """Write ``DIR/<table_id>_<figure>.png`` for every figure; returns the paths."""
     paths = []
     for name, draw in FIGURES.items():
-        path = Path(directory) / f"{table_id}_{name}.png"
+        path = config.output_file(directory, f"{table_id}_{name}", ".png", field="table")
         draw(groups, table, path)
         paths.append(path)
     return paths

@@ -27,11 +27,11 @@ from collections import deque
 from collections.abc import Iterable, Iterator
 from typing import TYPE_CHECKING, Any, NamedTuple
 
-from coord.harness.executors import FAILED, GRACE_S, TIMEOUT, failure, raised
-from coord.harness.warm_worker import LEASE_S, WarmWorker, code_fingerprint
+from coord.experiments.executors.task import FAILED, GRACE_S, TIMEOUT, failure, raised
+from coord.experiments.executors.warm_worker import LEASE_S, WarmWorker, code_fingerprint
 
 if TYPE_CHECKING:
-    from coord.harness.episodes import Task
+    from coord.experiments.episodes import Task
 
 NAMESPACE = "coord"
 MAX_RETRIES = 3  # runs of one episode on workers that died under it

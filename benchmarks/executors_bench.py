@@ -1,6 +1,6 @@
 """Throughput of the sweep executors: writes results/executors.txt.
 
-    OPENBLAS_NUM_THREADS=1 python results/executors_bench.py [--repeat 2] [--no-cluster]
+    OPENBLAS_NUM_THREADS=1 python benchmarks/executors_bench.py [--repeat 2] [--no-cluster]
 
 Each measurement is one `coord sweep` process into a fresh database (wall clock, start-up
 included): the quick start's Table II experiment with --runs 20 (40 VPFM episodes), and the
@@ -131,7 +131,7 @@ def main() -> None:
     ap.add_argument("--no-cluster", action="store_true",
                     help="leave out Ray against a running head")
     a = ap.parse_args()
-    command = ("OPENBLAS_NUM_THREADS=1 python results/executors_bench.py --repeat "
+    command = ("OPENBLAS_NUM_THREADS=1 python benchmarks/executors_bench.py --repeat "
                f"{a.repeat}{' --no-cluster' if a.no_cluster else ''}")
     load = os.getloadavg()[0]
     machine = (f"{platform.node()} {os.cpu_count()} CPUs, Python {platform.python_version()},"

@@ -31,12 +31,12 @@ from collections.abc import Iterable, Iterator
 from typing import TYPE_CHECKING, Any
 
 from coord.errors import CoordError
-from coord.harness.executors import GRACE_S, TIMEOUT, failure, raised
-from coord.harness.ray_pool import WarmPool
-from coord.harness.ray_worker import ENV, episode, prime
+from coord.experiments.executors.ray_pool import WarmPool
+from coord.experiments.executors.ray_worker import ENV, episode, prime
+from coord.experiments.executors.task import GRACE_S, TIMEOUT, failure, raised
 
 if TYPE_CHECKING:
-    from coord.harness.episodes import Task
+    from coord.experiments.episodes import Task
 
 MAX_RETRIES = 3
 QUEUED = 1  # tasks waiting per CPU, so a worker starts its next episode at once

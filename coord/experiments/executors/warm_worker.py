@@ -14,8 +14,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from coord.harness.executors import GRACE_S
-from coord.harness.ray_worker import episode, prime
+from coord.experiments.executors.ray_worker import episode, prime
+from coord.experiments.executors.task import GRACE_S
 
 LEASE_S = 10.0  # a driver that sends nothing for this long loses its claim on a warm worker
 VERSIONED = ("numpy", "scipy", "numba", "clarabel", "osqp", "cvxpy", "casadi", "python-fcl",
@@ -145,7 +145,7 @@ class WarmWorker:
                                                              + 2 * GRACE_S)
         try:
             if self.fingerprint != self.expected:
-                from coord.harness.executors import FAILED, failure
+                from coord.experiments.executors.task import FAILED, failure
 
                 return failure(FAILED, f"coord on this Ray node differs from the driver's "
                                f"(code fingerprint {self.fingerprint} != {self.expected})")

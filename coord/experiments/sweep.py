@@ -27,13 +27,14 @@ from tqdm import tqdm
 from coord import config, presets
 from coord.controllers import base as controllers
 from coord.errors import CoordError
-from coord.harness import executors as execs
-from coord.harness.episodes import Job, Resolver, Task
-from coord.harness.store import ResultStore, canonical_params
+from coord.experiments.episodes import Job, Resolver, Task
+from coord.experiments.executors import task as tasks
+from coord.experiments.executors.local import SerialExecutor
+from coord.experiments.store.results import ResultStore, canonical_params
 from coord.sim import scenarios
 
 MAX_RUNS = 100_000
-NO_RESULT = (execs.FAILED, execs.TIMEOUT)
+NO_RESULT = (tasks.FAILED, tasks.TIMEOUT)
 
 
 @dataclass(frozen=True)
@@ -56,6 +57,11 @@ class Experiment:
         return self.table or self.name
 
     def check(self) -> Iterator[tuple[str, str]]:
+        for key in ("name", "table"):  # both become file names (tables, figures)
+            value = getattr(self, key)
+            problem = config.file_name_problem(value) if value or key == "name" else None
+            if problem:
+                yield key, problem
         if self.runs < 1:
             yield "runs", f"must be at least 1, got {self.runs}"
         if self.seed < 0:
@@ -152,12 +158,12 @@ class SweepResult:
 
 
 def sweep(path: str | Path, store: ResultStore, *, runs: int | None = None,
-          executor: execs.Executor | None = None, progress: bool = True,
-          retry_failed: bool = False, timeout: float | None = execs.DEFAULT_TIMEOUT_S
+          executor: tasks.Executor | None = None, progress: bool = True,
+          retry_failed: bool = False, timeout: float | None = tasks.DEFAULT_TIMEOUT_S
           ) -> SweepResult:
     """Run every episode of the experiment whose key is not stored for it (module docstring)."""
     exp, scenario_path = load_experiment(path)
-    executor = executor or execs.SerialExecutor(timeout=timeout)
+    executor = executor or SerialExecutor(timeout=timeout)
     resolver = Resolver()
     pairs = [(job, resolver.resolve(job)) for job in jobs(exp, scenario_path, runs)]
     if retry_failed:
@@ -177,9 +183,9 @@ def sweep(path: str | Path, store: ResultStore, *, runs: int | None = None,
     if todo and hasattr(executor, "prepare"):
         executor.prepare()  # e.g. start a local Ray now that there is work for it
     if todo and getattr(executor, "warm", False):
-        execs.warm_up([t for _, t in todo.values()], timeout,
+        tasks.warm_up([t for _, t in todo.values()], timeout,
                       in_process=getattr(executor, "warm_in_process", False))
-    stale_after = 2 * (timeout or execs.DEFAULT_TIMEOUT_S) + 600.0
+    stale_after = 2 * (timeout or tasks.DEFAULT_TIMEOUT_S) + 600.0
 
     def claimed() -> Iterator[Task]:
         for key, (job, task) in todo.items():

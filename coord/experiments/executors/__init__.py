@@ -1,0 +1,1 @@
+"""Executors: run resolved episodes and hand their records back to the driver."""

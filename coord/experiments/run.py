@@ -1,0 +1,30 @@
+"""One seeded episode of a method on a scenario: build the world, make and reset the
+controller, simulate, score."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from coord.controllers import make_controller
+from coord.sim import scenarios
+from coord.sim.loop import Episode, simulate
+from coord.sim.protocol import release
+
+
+def run_episode(scenario: scenarios.Scenario, method: str, seed: int,
+                controller_overrides: dict[str, Any] | None = None, *,
+                keep_trajectory: bool = False) -> Episode:
+    """Run one seeded episode of `method` on `scenario`."""
+    rng = np.random.default_rng(seed)
+    world = scenarios.build(scenario, rng)
+    controller = make_controller(method, controller_overrides)
+    try:
+        controller.reset(world, rng)
+        episode = simulate(world, controller, scenario.dt, scenario.steps,
+                           keep_trajectory=keep_trajectory)
+    finally:
+        release(controller)
+    episode.record.update(method=method, seed=int(seed), n_robots=world.n)
+    return episode

@@ -1,0 +1,1 @@
+"""The SQLite result store and its migration."""

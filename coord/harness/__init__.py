@@ -1,1 +1,0 @@
-"""Sweeps, the result store, statistics, reports, figures, benchmarks and profiles."""
