@@ -12,6 +12,7 @@ import csv
 import datetime as _dt
 import importlib.resources
 import math
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +25,7 @@ from coord.analysis.metrics import aggregate
 from coord.errors import CoordError
 from coord.experiments.provenance import cpu_name
 from coord.experiments.store.results import canonical_params, git_revision, package_versions
-from coord.sim.record import OUTCOMES
+from coord.sim.record import OUTCOMES, every_solve_failed
 
 # the paper's Tables I-V, package data (an installed wheel holds it too)
 PAPER_TABLES_PATH = Path(str(importlib.resources.files("coord") / "data" / "paper_tables.toml"))
@@ -42,7 +43,9 @@ HEADERS = {"scr": "SCR [%]", "rcr": "RCR [%]", "coll": "Coll. [%]", "dead": "Dea
 _ROMAN = ("I", "II", "III", "IV", "V", "VI", "VII", "VIII", "IX", "X")
 CAPTION = ("Cells: ours (paper). Rates in % with 95 % Wilson interval; mean ± sample std;"
            " T_conv and Dist. ratio over converged runs; TPI = mean controller time per"
-           " iteration (paper: Python 3.8, Intel i7-13700).")
+           " iteration (paper: Python 3.8, Intel i7-13700); n notes episodes with no result"
+           " (failed), whose every solver call failed (unsolved), and runs stored with"
+           " several seeds.")
 
 
 def _is_num(x: Any) -> bool:
@@ -138,6 +141,9 @@ def group_records(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         agg = aggregate(scored)
         for outcome in ("failed", "timeout"):
             agg[f"n_{outcome}"] = sum(1 for it in items if it["record"].get("outcome") == outcome)
+        agg["n_unsolved"] = sum(every_solve_failed(r) for r in scored)
+        per_run = Counter((it.get("experiment"), it.get("run")) for it in items)
+        agg["n_pooled"] = sum(n for n in per_run.values() if n > 1)  # runs stored twice
         groups.append({"method": method, "params": dict(items[0]["params"]),
                        "settings": items[0].get("settings"), "agg": agg, "records": scored,
                        "versions": versions, "git_revs": revs,
@@ -392,11 +398,14 @@ def markdown_table(table_id: str, groups: list[dict[str, Any]], paper: dict[str,
 
 
 def _n_cell(agg: dict[str, Any] | None) -> str:
-    """Scored episodes, and those that failed (no result): "97, 3 failed"."""
+    """Scored episodes, then those that failed (no result), those whose every solver call
+    failed, and those of runs stored with more than one seed: "97, 3 failed, 2 unsolved"."""
     if not agg:
         return "0"
-    failed = agg.get("n_failed", 0)
-    return f"{agg['n']}, {failed} failed" if failed else str(agg["n"])
+    notes = [f"{agg[k]} {what}" for k, what in (
+        ("n_failed", "failed"), ("n_unsolved", "unsolved"),
+        ("n_pooled", "pooled from several seeds per run")) if agg.get(k)]
+    return ", ".join([str(agg["n"]), *notes])
 
 
 def csv_row(group: dict[str, Any]) -> dict[str, Any]:
@@ -406,6 +415,7 @@ def csv_row(group: dict[str, Any]) -> dict[str, Any]:
     out.update({f"param_{k}": v for k, v in sorted(group["params"].items())})
     out["n"], out["n_converged"] = agg.get("n"), agg.get("n_converged")
     out["n_failed"], out["n_timeout"] = agg.get("n_failed", 0), agg.get("n_timeout", 0)
+    out["n_unsolved"], out["n_pooled"] = agg.get("n_unsolved", 0), agg.get("n_pooled", 0)
     for name in ("scr", "coll", "dead"):
         ci = agg.get(f"{name}_ci") or (None, None)
         out.update({name: agg.get(name), f"{name}_lo": ci[0], f"{name}_hi": ci[1]})

@@ -138,6 +138,20 @@ def _split_overrides(sets: list[str], method: str, scenario_path: str):
     return {**preset_scen, **scen}, ctrl
 
 
+def _check_output(flag: str, path: str | None, suffixes: tuple[str, ...]) -> None:
+    """An output file's name and folder are usable (checked before any work is done)."""
+    if path is None:
+        return
+    target = Path(path)
+    if target.suffix.lower() not in suffixes:
+        raise CoordError(f"must end in {' or '.join(suffixes)}", file=path, field=flag)
+    folder = target.parent if str(target.parent) else Path(".")
+    if not folder.is_dir():
+        raise CoordError("its folder does not exist", file=path, field=flag)
+    if not os.access(folder, os.W_OK) or target.is_dir():
+        raise CoordError("cannot be written", file=path, field=flag)
+
+
 def _cmd_run(a: argparse.Namespace) -> int:
     from coord.controllers import base, make_controller
     from coord.experiments.run import run_episode
@@ -149,6 +163,9 @@ def _cmd_run(a: argparse.Namespace) -> int:
     ctrl = make_controller(a.method, ctrl_over, source="--set")  # validate before running
     for key, problem in getattr(ctrl.cfg, "check_scenario", lambda sc: ())(sc):
         raise CoordError(problem, file=a.scenario, field=f"--set {key}")
+    for flag, path, suffixes in (("--plot", a.plot, (".png", ".pdf", ".svg")),
+                                 ("--animate", a.animate, (".gif",))):
+        _check_output(flag, path, suffixes)  # before the episode runs
     ep = run_episode(sc, a.method, a.seed, ctrl_over, keep_trajectory=bool(a.plot or a.animate))
     from coord.experiments.provenance import platform_info
 
@@ -213,15 +230,19 @@ def _cmd_sweep(a: argparse.Namespace) -> int:
     import math
 
     from coord.experiments.executors import registry as executors
+    from coord.experiments.sweep import MAX_RUNS
 
-    if a.runs is not None and a.runs < 1:
-        raise CoordError(f"--runs must be at least 1, got {a.runs}")
+    if a.runs is not None and not 1 <= a.runs <= MAX_RUNS:
+        raise CoordError(f"must lie in [1, {MAX_RUNS}], got {a.runs}", field="--runs")
     if a.jobs < 1:
         raise CoordError(f"--jobs must be at least 1, got {a.jobs}")
     if not (math.isfinite(a.episode_timeout) and a.episode_timeout > 0):
         raise CoordError(f"must be a positive number of seconds, got {a.episode_timeout}",
                          field="--episode-timeout")
     name = a.executor or ("process" if a.jobs > 1 else "serial")
+    if name == "serial" and a.jobs > 1:
+        raise CoordError("the serial executor runs one episode at a time; drop --jobs or use "
+                         "--executor process", field="--jobs")
     if a.address and name != "ray":
         raise CoordError("only the ray executor takes an address", field="--address")
     if a.keep_warm is not None and not a.address:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import itertools
 import sys
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,8 +33,10 @@ from coord.experiments.executors import task as tasks
 from coord.experiments.executors.local import SerialExecutor
 from coord.experiments.store.results import ResultStore, canonical_params
 from coord.sim import scenarios
+from coord.sim.record import every_solve_failed
 
 MAX_RUNS = 100_000
+WAIT_POLL_S = 0.5  # how often a sweep looks for episodes another sweep is running
 NO_RESULT = (tasks.FAILED, tasks.TIMEOUT)
 
 
@@ -143,7 +146,8 @@ class SweepResult:
     stored: int = 0             # episodes found stored for this experiment
     run: int = 0                # episodes run now
     linked: int = 0             # stored for another experiment, now for this one too
-    elsewhere: int = 0          # claimed by another live sweep (left to it)
+    elsewhere: int = 0          # claimed by another live sweep (waited for, then linked)
+    unsolved: int = 0           # run now, every solver call failed (`every_solve_failed`)
     failures: list[str] = field(default_factory=list)  # failed or timed-out episodes now
 
     def summary(self) -> str:
@@ -151,7 +155,10 @@ class SweepResult:
         if self.linked:
             text += f", {self.linked} taken from other experiments"
         if self.elsewhere:
-            text += f", {self.elsewhere} left to another sweep running them"
+            text += f", {self.elsewhere} waited for while another sweep ran them"
+        if self.unsolved:
+            text += (f", {self.unsolved} in which every solver call failed (their outcome "
+                     "is the fallback's; the tables count them as unsolved)")
         if self.failures:
             text += f", {len(self.failures)} failed or timed out"
         return text
@@ -186,29 +193,42 @@ def sweep(path: str | Path, store: ResultStore, *, runs: int | None = None,
         tasks.warm_up([t for _, t in todo.values()], timeout,
                       in_process=getattr(executor, "warm_in_process", False))
     stale_after = 2 * (timeout or tasks.DEFAULT_TIMEOUT_S) + 600.0
+    pending, waited = dict(todo), set()
 
-    def claimed() -> Iterator[Task]:
-        for key, (job, task) in todo.items():
+    def claimed(waiting: dict[str, tuple[Job, Task]]) -> Iterator[Task]:
+        for key, (job, task) in pending.items():
             state = store.claim(key, stale_after)
             if state == "claimed":
                 yield task
             elif state == "stored":  # by another sweep, since this one started
                 result.linked += store.link(exp.name, exp.table_id, key, job.params, job.run)
-            else:
-                result.elsewhere += 1
+                bar.update(1)
+            else:  # another live sweep runs it: wait for its row (or its claim to lapse)
+                waiting[key] = (job, task)
+                if key not in waited:
+                    waited.add(key)
+                    result.elsewhere += 1
 
     bar = tqdm(total=len(todo), desc=exp.name, disable=not progress or not todo,
                file=sys.stderr, unit="ep")
     try:
-        for task, record in executor.run(claimed()):
-            job = todo[task.key][0]
-            store.put(exp.name, exp.table_id, task.key, job.method, job.params, task.settings,
-                      job.run, job.seed, record)
-            result.run += 1
-            if record.get("outcome") in NO_RESULT:
-                result.failures.append(f"{exp.name}: {job.method} {job.params} run {job.run}: "
-                                       f"{record['outcome']}: {record.get('error')}")
-            bar.update(1)
+        while pending:
+            waiting: dict[str, tuple[Job, Task]] = {}
+            for task, record in executor.run(claimed(waiting)):
+                job = todo[task.key][0]
+                store.put(exp.name, exp.table_id, task.key, job.method, job.params,
+                          task.settings, job.run, job.seed, record)
+                result.run += 1
+                if record.get("outcome") in NO_RESULT:
+                    result.failures.append(f"{exp.name}: {job.method} {job.params} run "
+                                           f"{job.run}: {record['outcome']}: "
+                                           f"{record.get('error')}")
+                elif every_solve_failed(record):
+                    result.unsolved += 1
+                bar.update(1)
+            pending = waiting
+            if pending:
+                time.sleep(WAIT_POLL_S)
     finally:
         bar.close()
         store.release_claims()

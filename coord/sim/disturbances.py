@@ -40,6 +40,10 @@ def event_problems(event: dict[str, Any], n_pieces: int) -> Iterator[tuple[str, 
     extra = set(event) - keys
     if extra:
         yield "unknown key", f"{sorted(extra)} (known: {sorted(keys)})"
+    missing = sorted({"kind", "piece", "t", "duration"} - set(event))
+    if missing:
+        yield "missing key", f"{missing} (an event needs kind, piece, t and duration)"
+        return
     if event.get("kind") not in KINDS:
         yield "kind", f"must be one of {', '.join(KINDS)}, got {event.get('kind')!r}"
     piece = event.get("piece")

@@ -120,3 +120,10 @@ def solver_summary(calls: list[dict[str, Any]]) -> dict[str, Any] | None:
         "iterations_median": float(np.median(iters)) if iters else None,
         "slack_max": float(max(slack)),
     }
+
+
+def every_solve_failed(record: dict[str, Any]) -> bool:
+    """Whether the episode's controller called a solver and every call failed (its outcome
+    then says what its fallback did, not what the method does)."""
+    solver = record.get("solver") or {}
+    return bool(solver.get("calls")) and solver.get("failures") == solver.get("calls")

@@ -77,8 +77,8 @@ class VPFMQPConfig(VPFMConfig):
         if self.solver == "lstsq" and self.constraints:
             yield "solver", ("lstsq solves unconstrained problems only: set constraints = [] "
                              "or choose a back-end with constraints")
-        if self.kgon_sides < 3:
-            yield "kgon_sides", f"must be at least 3, got {self.kgon_sides}"
+        if not 3 <= self.kgon_sides <= 1024:
+            yield "kgon_sides", f"must lie in [3, 1024], got {self.kgon_sides}"
         if not (self.slack_linear > 0 and self.slack_quadratic > 0):
             yield "slack_linear", "slack_linear and slack_quadratic must be positive"
         try:

@@ -28,6 +28,7 @@ import subprocess
 import time
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import TYPE_CHECKING, Any, TypeVar
@@ -155,6 +156,40 @@ def git_revision(directory: Path | None = None) -> str | None:
     return rev + "+dirty" if diff.returncode == 1 else rev
 
 
+@dataclass(frozen=True)
+class Row:
+    """One episode row as the store writes it (`insert` within the caller's transaction)."""
+
+    experiment: str
+    table_id: str
+    key: str
+    method: str
+    params: dict[str, Any]
+    settings: dict[str, Any]
+    run: int
+    seed: int
+    record: dict[str, Any]
+    created_at: str | None
+    versions_json: str | None
+    git_rev: str | None
+
+    def insert(self, conn: sqlite3.Connection) -> int:
+        """INSERT OR IGNORE this row and its settings; 1 if inserted, 0 if the row exists."""
+        if self.record.get("outcome") is None:
+            raise CoordError("a record needs an outcome", field="record.outcome")
+        settings_json = canonical_params(self.settings)
+        settings_id = hashlib.sha256(settings_json.encode()).hexdigest()[:32]
+        created = self.created_at or _dt.datetime.now(_dt.timezone.utc).isoformat(
+            timespec="seconds")
+        values = [self.experiment, self.key, self.table_id, self.method,
+                  canonical_params(self.params), settings_id, int(self.run), int(self.seed),
+                  *(_scalar(self.record.get(c)) for c in COPIED), record_json(self.record),
+                  self.versions_json, self.git_rev, created]
+        conn.execute("INSERT OR IGNORE INTO settings VALUES (?, ?)", (settings_id, settings_json))
+        return conn.execute(f"INSERT OR IGNORE INTO {TABLE} ({', '.join(COLUMNS)}) "
+                            f"VALUES ({', '.join('?' * len(COLUMNS))})", values).rowcount
+
+
 def table_info(conn: sqlite3.Connection, table: str) -> list[tuple[Any, ...]]:
     return [tuple(r) for r in conn.execute(f"PRAGMA table_info({table})").fetchall()]
 
@@ -186,9 +221,31 @@ def immediate(conn: sqlite3.Connection) -> Iterator[sqlite3.Connection]:
             conn.rollback()
 
 
+def _cannot_write(exc: sqlite3.OperationalError) -> bool:
+    text = str(exc).lower()
+    return "unable to open" in text or "readonly" in text or "read-only" in text
+
+
 def _busy(exc: sqlite3.OperationalError) -> bool:
     text = str(exc).lower()
     return "locked" in text or "busy" in text
+
+
+def stale_claim(row: tuple[Any, ...], stale_after_s: float) -> bool:
+    """Whether a claim (owner, host, pid, claimed_at) is stale: its process is gone (same
+    host) or it is older than `stale_after_s`."""
+    _, host, pid, at = row
+    if time.time() - at > stale_after_s:
+        return True
+    if host != socket.gethostname():
+        return False
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:
+        return False
+    return False
 
 
 class ResultStore:
@@ -214,7 +271,12 @@ class ResultStore:
         except sqlite3.Error as exc:
             raise CoordError(f"cannot open results database: {exc}", file=str(self.path)) from exc
         try:
-            self._init_schema()
+            try:
+                self._init_schema()
+            except sqlite3.OperationalError as exc:
+                if create or writable or not _cannot_write(exc):
+                    raise
+                self._open_read_only()  # a reader of a store in a read-only place
             if writable:
                 self.check_writable()
         except sqlite3.DatabaseError as exc:
@@ -225,9 +287,23 @@ class ResultStore:
             self._conn.close()
             raise
 
+    def _open_read_only(self) -> None:
+        """Reopen the file read-only: as it is if SQLite can (``mode=ro``), else as an
+        immutable file (a read-only folder holds no ``-shm``; no one can write there)."""
+        self._conn.close()
+        for query in ("mode=ro", "mode=ro&immutable=1"):
+            self._conn = sqlite3.connect(f"file:{self.path}?{query}", uri=True,
+                                         timeout=BUSY_TIMEOUT_S)
+            try:
+                self._check_schema()
+                return
+            except sqlite3.OperationalError as exc:
+                self._conn.close()
+                if not _cannot_write(exc) or query.endswith("immutable=1"):
+                    raise
+
     def _init_schema(self) -> None:
         conn = self._conn
-        self._retry(lambda: conn.execute("PRAGMA journal_mode=WAL"))
         if not table_info(conn, TABLE):
             def create() -> None:
                 # one write transaction: sqlite3 commits each DDL statement on its own
@@ -237,6 +313,12 @@ class ResultStore:
                         conn.execute(ddl)
                     conn.commit()
             self._retry(create)
+        self._check_schema()
+        # WAL only once the file is known to be ours: a foreign file is left as it was
+        self._retry(lambda: conn.execute("PRAGMA journal_mode=WAL"))
+
+    def _check_schema(self) -> None:
+        conn = self._conn
         if is_legacy(conn):
             raise CoordError("holds episodes in the legacy format (keyed by experiment name); "
                              f"migrate it first: coord migrate {self.path} EXPERIMENT.toml ...",
@@ -289,26 +371,15 @@ class ResultStore:
             record: dict[str, Any], *, created_at: str | None = None,
             versions: dict[str, Any] | None = None, git_rev: str | None = None) -> bool:
         """Insert one episode, drop its claim, commit; False (row unchanged) if it exists."""
-        settings_json = canonical_params(settings)
-        settings_id = hashlib.sha256(settings_json.encode()).hexdigest()[:32]
-        values = [experiment, key, table_id, method, canonical_params(params), settings_id,
-                  int(run), int(seed)]
-        if record.get("outcome") is None:
-            raise CoordError("a record needs an outcome", field="record.outcome")
-        values += [_scalar(record.get(c)) for c in COPIED]
-        created = created_at or _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
         vjson = self._versions_json if versions is None else json.dumps(versions, sort_keys=True)
-        values += [record_json(record), vjson, git_rev or self._git_rev, created]
-        sql = (f"INSERT OR IGNORE INTO {TABLE} ({', '.join(COLUMNS)}) "
-               f"VALUES ({', '.join('?' * len(COLUMNS))})")
+        row = Row(experiment, table_id, key, method, params, settings, run, seed, record,
+                  created_at, vjson, git_rev or self._git_rev)
 
         def write() -> int:
             with self._conn:
-                self._conn.execute("INSERT OR IGNORE INTO settings VALUES (?, ?)",
-                                   (settings_id, settings_json))
-                cur = self._conn.execute(sql, values)
+                inserted = row.insert(self._conn)
                 self._conn.execute("DELETE FROM claims WHERE key = ?", (key,))
-            return cur.rowcount
+            return inserted
         return self._retry(write) == 1
 
     def link(self, experiment: str, table_id: str, key: str, params: dict[str, Any],
@@ -339,29 +410,14 @@ class ResultStore:
                     return "stored"
                 row = conn.execute("SELECT owner, host, pid, claimed_at FROM claims "
                                    "WHERE key = ?", (key,)).fetchone()
-                if row is not None and row[0] != self.owner and not self._stale(row,
-                                                                                stale_after_s):
+                if row is not None and row[0] != self.owner and not stale_claim(row,
+                                                                              stale_after_s):
                     return "elsewhere"
                 conn.execute("INSERT OR REPLACE INTO claims VALUES (?, ?, ?, ?, ?)",
                              (key, self.owner, host, pid, time.time()))
                 conn.commit()
                 return "claimed"
         return self._retry(write)
-
-    @staticmethod
-    def _stale(row: tuple[Any, ...], stale_after_s: float) -> bool:
-        _, host, pid, at = row
-        if time.time() - at > stale_after_s:
-            return True
-        if host != socket.gethostname():
-            return False
-        try:
-            os.kill(int(pid), 0)
-        except ProcessLookupError:
-            return True
-        except PermissionError:
-            return False
-        return False
 
     def release_claims(self) -> None:
         """Drop this owner's claims (episodes it did not finish)."""

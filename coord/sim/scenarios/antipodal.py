@@ -9,7 +9,16 @@ from typing import Literal
 import numpy as np
 
 from coord.sim.geometry import Polygon, regular_polygon
-from coord.sim.scenarios.common import MAX_ROBOTS, Common, family, make_world, overlapping, positive
+from coord.sim.scenarios.common import (
+    MAX_ROBOTS,
+    MAX_SIDES,
+    Common,
+    at_most,
+    family,
+    make_world,
+    overlapping,
+    positive,
+)
 from coord.sim.world import World
 
 
@@ -34,6 +43,8 @@ class Antipodal(Common):
             return
         if not self.sides or min(self.sides) < 3:
             yield "sides", f"every polygon needs at least 3 sides, got {list(self.sides)}"
+            return
+        yield from at_most(self, "sides", MAX_SIDES, "sides per polygon")
         if min(self.area) <= 0:
             yield "area", f"must be positive, got {list(self.area)}"
         lo, hi = self.v_max_range

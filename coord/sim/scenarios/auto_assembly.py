@@ -10,7 +10,16 @@ from typing import Any, Literal
 import numpy as np
 
 from coord.sim.geometry import Polygon
-from coord.sim.scenarios.common import Common, family, grid_cells, make_world, overlapping, positive
+from coord.sim.scenarios.common import (
+    MAX_GRID,
+    Common,
+    at_most,
+    family,
+    grid_cells,
+    make_world,
+    overlapping,
+    positive,
+)
 from coord.sim.world import World
 
 
@@ -38,6 +47,7 @@ class AutoAssembly(Common):
 
     def check(self) -> Iterator[tuple[str, str]]:
         yield from super().check()
+        yield from at_most(self, "grid", MAX_GRID, "start grid cells per side")
         yield from positive(self, "extent", "v_max")
         a = self.start_assignment
         if (isinstance(a, str) and a != "uniform") or (isinstance(a, int) and a < 0):

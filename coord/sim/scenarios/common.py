@@ -3,6 +3,7 @@ turn a family's layout into the initial World."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -17,6 +18,13 @@ from coord.sim.world import World
 
 FAMILIES: dict[str, type[Common]] = {}
 MAX_STEPS = 1_000_000   # t_max / dt: a longer episode is a mistake, not an experiment
+# Sizes are bounded before anything is allocated: a scenario beyond these is a typo, not an
+# experiment (a room or circle of 10 km, a 300-gon, a 1000 x 1000 start grid).
+MAX_VALUE = 1e4         # every number of a scenario file, times aside [m, m/s, rad]
+TIME_KEYS = ("dt", "t_max", "disturbance_window", "disturbance_duration", "events")
+MAX_SIDES = 256         # vertices of a regular polygon
+MAX_GRID = 1000         # start grid cells per side
+MAX_EVENTS = 10_000     # disturbances per episode
 MAX_ROBOTS = 2000       # robots per scenario (the proximity rows grow with their square)
 F = TypeVar("F", bound=type)
 
@@ -54,12 +62,16 @@ class Common:
     alpha_max: float | Literal["none"]  # angular [rad/s^2]
 
     def check(self) -> Iterator[tuple[str, str]]:
+        yield from bounded(self)
         for name in ("dt", "t_max", "sensing_radius", "buffer", "tol_pos", "tol_ang"):
             if not getattr(self, name) > 0:
                 yield name, f"must be positive, got {getattr(self, name)}"
         for name in ("accel_max", "alpha_max"):
             if getattr(self, name) != "none" and not getattr(self, name) > 0:
                 yield name, f"must be positive or \"none\", got {getattr(self, name)}"
+        if self.buffer >= self.sensing_radius:
+            yield "buffer", (f"must be less than sensing_radius ({self.buffer:g} >= "
+                             f"{self.sensing_radius:g}): a robot senses nothing beyond it")
         if self.dt > self.t_max:
             yield "dt", f"larger than t_max ({self.dt} > {self.t_max})"
         elif self.dt > 0 and self.t_max > 0 and not self.t_max / self.dt <= MAX_STEPS:
@@ -77,6 +89,38 @@ class Common:
     def build(self, rng: np.random.Generator) -> World:
         """The initial world of one episode, every random draw from `rng`."""
         raise NotImplementedError
+
+
+def _numbers(value: Any) -> Iterator[float]:
+    if isinstance(value, (bool, str)):
+        return
+    if isinstance(value, (int, float)):
+        yield value
+    elif isinstance(value, dict):
+        for v in value.values():
+            yield from _numbers(v)
+    elif isinstance(value, (tuple, list)):
+        for v in value:
+            yield from _numbers(v)
+
+
+def bounded(obj: Any) -> Iterator[tuple[str, str]]:
+    """Every number of a scenario's fields (nested ones too) finite and within +-MAX_VALUE,
+    times aside (`TIME_KEYS`; `t_max / dt` is bounded by MAX_STEPS)."""
+    for f in dataclasses.fields(obj):
+        if f.name in TIME_KEYS:
+            continue
+        for v in _numbers(getattr(obj, f.name)):
+            if not (math.isfinite(v) and abs(v) <= MAX_VALUE):
+                yield f.name, f"{v!r} is not a finite number within +-{MAX_VALUE:g}"
+                return
+
+
+def at_most(obj: Any, name: str, limit: int, what: str) -> Iterator[tuple[str, str]]:
+    """`name` (an int, or a tuple of ints) at most `limit`."""
+    value = getattr(obj, name)
+    if any(v > limit for v in (value if isinstance(value, tuple) else (value,))):
+        yield name, f"at most {limit} {what}, got {value if not isinstance(value, tuple) else list(value)}"
 
 
 def positive(obj: Any, *names: str) -> Iterator[tuple[str, str]]:

@@ -10,8 +10,10 @@ import numpy as np
 
 from coord.sim.geometry import Polygon, regular_polygon
 from coord.sim.scenarios.common import (
+    MAX_GRID,
     MAX_ROBOTS,
     Common,
+    at_most,
     family,
     grid_cells,
     make_world,
@@ -44,6 +46,7 @@ class DenseHexagons(Common):
 
     def check(self) -> Iterator[tuple[str, str]]:
         yield from super().check()
+        yield from at_most(self, "grid", MAX_GRID, "start grid cells per side")
         yield from positive(self, "radius", "spacing", "cell", "v_max")
         if not 1 <= self.n_robots <= MAX_ROBOTS:
             yield "n_robots", f"must be between 1 and {MAX_ROBOTS}, got {self.n_robots}"

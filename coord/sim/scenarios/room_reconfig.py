@@ -24,7 +24,7 @@ import shapely
 
 from coord.errors import CoordError
 from coord.sim.disturbances import Disturbances, Event, event_problems, random_schedule
-from coord.sim.scenarios.common import Common, family, make_world, positive
+from coord.sim.scenarios.common import MAX_EVENTS, Common, at_most, family, make_world, positive
 from coord.sim.scenarios.rooms import furniture, pose_problems, room_problems, room_walls
 from coord.sim.world import World
 
@@ -73,6 +73,17 @@ class RoomReconfig(Common):
             yield "random_gap", f"must be non-negative, got {self.random_gap}"
         if self.n_disturbances < 0:
             yield "n_disturbances", f"must be non-negative, got {self.n_disturbances}"
+        yield from at_most(self, "n_disturbances", MAX_EVENTS, "events")
+        if len(self.events) > MAX_EVENTS:
+            yield "events", f"at most {MAX_EVENTS} events, got {len(self.events)}"
+        if self.layout == "random":
+            x0, x1, y0, y1 = self.room
+            for k, poly in enumerate(polygons):
+                r = poly.circumradius + self.random_gap
+                if not (x1 - x0 > 2 * r and y1 - y0 > 2 * r):
+                    yield "random_gap", (f"piece {k} with random_gap {self.random_gap:g} m "
+                                         f"does not fit in the room {list(self.room)}")
+                    return
         for name in ("disturbance_window", "disturbance_duration", "disturbance_speed"):
             lo, hi = getattr(self, name)
             if lo < 0 or hi < lo:

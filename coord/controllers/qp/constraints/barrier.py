@@ -18,6 +18,8 @@ import numpy as np
 
 from coord.controllers.qp.constraints import Barrier
 
+MAX_ROWS = 1000  # rows per robot and block: more is a typo, not a constraint
+
 
 @dataclass(frozen=True)
 class BarrierConfig:
@@ -30,8 +32,8 @@ class BarrierConfig:
             yield "alpha", f"must lie in (0, 1], got {self.alpha}"
         if self.d_safe < 0:
             yield "d_safe", f"must be non-negative, got {self.d_safe}"
-        if self.max_rows < 1:
-            yield "max_rows", f"must be at least 1, got {self.max_rows}"
+        if not 1 <= self.max_rows <= MAX_ROWS:
+            yield "max_rows", f"must lie in [1, {MAX_ROWS}], got {self.max_rows}"
 
 
 def nearest(i: np.ndarray, d: np.ndarray, n_robots: int, max_rows: int) -> np.ndarray:
