@@ -18,6 +18,7 @@ workers in every sweep). Repeats alternate the executors.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import platform
 import signal
@@ -93,14 +94,10 @@ def start_head(tmp: Path) -> tuple[subprocess.Popen, str]:
 
 def stop_head(head: subprocess.Popen) -> None:
     head.terminate()  # `ray start --block` dies, and its processes with it
-    try:
+    with contextlib.suppress(subprocess.TimeoutExpired):
         head.wait(timeout=30)
-    except subprocess.TimeoutExpired:
-        pass
-    try:
+    with contextlib.suppress(ProcessLookupError):
         os.killpg(head.pid, signal.SIGKILL)  # anything of its session left
-    except ProcessLookupError:
-        pass
 
 
 def summary(rows: dict[str, list[tuple[float, float, float]]], load: float) -> list[str]:

@@ -165,6 +165,25 @@ def describe(hint: Any) -> str:
     return _describe(hint)
 
 
+NEUTRAL = "coord.neutral"  # field metadata: the value at which a field changes nothing
+
+
+def option(default: Any, *, neutral: Any = dataclasses.MISSING) -> Any:
+    """A config or scenario field added after episodes were stored: at its `neutral` value
+    (by default its default) it keeps the behaviour from before it existed, so an episode at
+    that value keeps its key (`coord.experiments.episodes`). To change the default later,
+    keep `neutral` at the old value: episodes at the new default are then keyed apart."""
+    keep = default if neutral is dataclasses.MISSING else neutral
+    if isinstance(default, (list, dict, set)):
+        raise TypeError("option() takes immutable defaults (a tuple, not a list)")
+    return dataclasses.field(default=default, metadata={NEUTRAL: keep})
+
+
+def neutral_values(cls: type) -> dict[str, Any]:
+    """The fields of dataclass `cls` declared with `option`, and their neutral values."""
+    return {f.name: f.metadata[NEUTRAL] for f in dataclasses.fields(cls) if NEUTRAL in f.metadata}
+
+
 def field_names(cls: type) -> list[str]:
     return [f.name for f in dataclasses.fields(cls)]
 

@@ -79,3 +79,4 @@ def test_jobs_with_the_serial_executor_is_refused(capsys, tmp_path):
                          "serial", "--jobs", "2", "--db", str(tmp_path / "r.db")], capsys)
     _assert_user_error(rc, out, err)
     assert "--jobs" in err
+

@@ -49,29 +49,19 @@ def test_no_project_file_cites_material_outside_the_repository():
     assert hits == []
 
 
-def test_the_constraint_block_of_the_docs_works_as_shown(tmp_path):
-    """The complete block in coord/controllers/qp/constraints/README.md, registered as a
-    module of its own would be, bounds the sideways speed of every robot's command."""
-    import re
-
+def test_the_constraint_block_of_the_docs_works_as_shown():
+    """The complete block the constraint README shows (examples/plugins/lateral.py), loaded
+    as a plugin, bounds the sideways speed of every robot's command."""
     import numpy as np
 
     from coord.controllers import make_controller
-    from coord.controllers.qp import constraints
+    from coord.experiments import plugins
     from coord.sim import scenarios
 
     text = (ROOT / "coord/controllers/qp/constraints/README.md").read_text(encoding="utf-8")
-    code = re.search(r"```python\n(.*?)```", text, re.DOTALL).group(1)
+    assert "examples/plugins/lateral.py" in text
     entry = re.search(r'\{name = "lateral", v_side = ([0-9.]+)\}', text)
-    if "lateral" not in constraints.known():  # the block as a module file of its own
-        import importlib.util
-        import sys
-
-        (tmp_path / "lateral.py").write_text(code, encoding="utf-8")
-        spec = importlib.util.spec_from_file_location("lateral_block", tmp_path / "lateral.py")
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[spec.name] = module
-        spec.loader.exec_module(module)
+    plugins.load(["lateral"], ROOT / "examples" / "plugins")
     v_side = float(entry.group(1))
     sc = scenarios.load(ROOT / "scenarios/antipodal.toml", {"radius": 0.5})
     world = scenarios.build(sc, np.random.default_rng(0))

@@ -3,6 +3,7 @@ two-node cluster with a node removed mid-sweep (slow)."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import signal
@@ -114,10 +115,8 @@ def test_killed_ray_sweep_resumes_with_every_episode_once(tmp_path: Path, capsys
             proc.kill()
     # the driver's episode workers die with it; Ray's own agents of a local Ray outlive a
     # SIGKILLed driver (idle): end them with the driver's process group
-    try:
+    with contextlib.suppress(ProcessLookupError):
         os.killpg(proc.pid, signal.SIGKILL)
-    except ProcessLookupError:
-        pass
     before = {r["key"]: r for r in rows(db)}
     assert 3 <= len(before) < runs
     sweep(capsys, exp, db, "--executor", "ray")
@@ -251,3 +250,27 @@ def test_a_sweep_against_a_running_cluster_gives_the_serial_records(tmp_path: Pa
     probe = subprocess.run([sys.executable, "-c", PROBE, ray_head], env=ENV, text=True,
                            capture_output=True, timeout=300, check=False)
     assert probe.stdout.split()[-1] == "1", probe.stderr  # the cluster's own env says 2
+
+
+def test_ray_workers_import_the_experiments_plugins(tmp_path: Path, capsys, local_ray,
+                                                   monkeypatch) -> None:
+    """Ray's workers (processes of their own, without the plugin's folder on their path) run
+    a plugin controller's episodes to the serial executor's records."""
+    from test_api import _plugin_tree
+
+    from coord.controllers import base
+    from coord.experiments import plugins
+
+    monkeypatch.setattr(base, "_REGISTRY", dict(base._REGISTRY))  # the plugin's, undone
+    monkeypatch.setattr(plugins, "_LOADED", {})
+    monkeypatch.setattr(sys, "path", list(sys.path))
+    monkeypatch.delitem(sys.modules, "straight", raising=False)
+
+    exp = str(_plugin_tree(tmp_path))
+    dbs = {name: tmp_path / f"{name}.db" for name in ("serial", "ray")}
+    sweep(capsys, exp, dbs["serial"])
+    assert "6 episodes run, 0 already stored" in sweep(capsys, exp, dbs["ray"], "--executor",
+                                                       "ray")
+    got = {name: [untimed(r) for r in rows(db)] for name, db in dbs.items()}
+    assert got["ray"] == got["serial"]
+    assert {r["outcome"] for r in rows(dbs["ray"])} <= {"converged", "deadlock", "collision"}

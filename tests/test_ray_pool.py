@@ -351,7 +351,7 @@ def test_an_episode_done_in_time_is_not_a_timeout_when_the_driver_looks_late(
         settle(pool)
         assert len(pool.free) == 2
         got = []
-        for task, record in pool.run(tasks):
+        for _task, record in pool.run(tasks):
             got.append(record["outcome"])
             time.sleep(3.0)  # storing it takes longer than the timeout
         assert sorted(got) == sorted(run_task(t, None)["outcome"] for t in tasks)

@@ -47,6 +47,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--json", action="store_true", help="print the record as JSON (last line)")
     r.add_argument("--plot", metavar="FILE", help="draw the trajectories into FILE (png/pdf/svg)")
     r.add_argument("--animate", metavar="FILE.gif", help="write an animation of the episode")
+    r.add_argument("--plugin", action="append", default=[], metavar="MODULE",
+                   help="import MODULE first (it may register methods, blocks, families)")
 
     s = sub.add_parser("sweep", help="run (or resume) experiments into the results store")
     s.add_argument("experiments", nargs="+", help="experiment files (TOML)")
@@ -116,28 +118,6 @@ def _cmd_methods(a: argparse.Namespace) -> int:
     return 0
 
 
-def _split_overrides(sets: list[str], method: str, scenario_path: str):
-    from coord import config, presets
-    from coord.controllers import base
-    from coord.sim import scenarios
-
-    values = config.parse_assignments(sets)
-    family = scenarios.from_dict(config.read_toml(scenario_path), file=scenario_path)
-    scen_keys = set(config.field_names(type(family)))
-    ctrl_keys = base.config_keys(method) | {presets.PRESET_KEY}
-    scen, ctrl = {}, {}
-    for key, value in values.items():
-        if key in scen_keys:
-            scen[key] = value
-        elif key in ctrl_keys:
-            ctrl[key] = value
-        else:
-            raise CoordError(f"unknown key {key!r}: not a scenario key ({', '.join(sorted(scen_keys))})"
-                             f" nor a {method} key ({', '.join(sorted(ctrl_keys))})", field="--set")
-    ctrl, preset_scen = presets.expand(method, ctrl, file="--set")  # explicit keys win
-    return {**preset_scen, **scen}, ctrl
-
-
 def _check_output(flag: str, path: str | None, suffixes: tuple[str, ...]) -> None:
     """An output file's name and folder are usable (checked before any work is done)."""
     if path is None:
@@ -153,23 +133,19 @@ def _check_output(flag: str, path: str | None, suffixes: tuple[str, ...]) -> Non
 
 
 def _cmd_run(a: argparse.Namespace) -> int:
-    from coord.controllers import base, make_controller
-    from coord.experiments.run import run_episode
-    from coord.sim import scenarios
+    from coord import api, config
+    from coord.controllers import base
+    from coord.experiments import plugins
 
+    plugins.load(a.plugin, Path.cwd(), file="--plugin")
     base.config_class(a.method)  # unknown method: clear error before anything runs
-    scen_over, ctrl_over = _split_overrides(a.set, a.method, a.scenario)
-    sc = scenarios.load(a.scenario, scen_over)
-    ctrl = make_controller(a.method, ctrl_over, source="--set")  # validate before running
-    for key, problem in getattr(ctrl.cfg, "check_scenario", lambda sc: ())(sc):
-        raise CoordError(problem, file=a.scenario, field=f"--set {key}")
+    sc = api.load_scenario(a.scenario)
     for flag, path, suffixes in (("--plot", a.plot, (".png", ".pdf", ".svg")),
                                  ("--animate", a.animate, (".gif",))):
         _check_output(flag, path, suffixes)  # before the episode runs
-    ep = run_episode(sc, a.method, a.seed, ctrl_over, keep_trajectory=bool(a.plot or a.animate))
-    from coord.experiments.provenance import platform_info
-
-    rec = {**ep.record, "platform": platform_info()}
+    ep = api.run_episode(sc, a.method, a.seed, keep_trajectory=bool(a.plot or a.animate),
+                         source=f"{a.scenario} (--set)", **config.parse_assignments(a.set))
+    rec = ep.record
     if a.plot:
         from coord.analysis.plots import plot_episode
         plot_episode(ep, a.plot)

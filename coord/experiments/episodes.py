@@ -7,13 +7,14 @@ method, and its controller config after the experiment's overrides (and anything
 so whatever the resolution does is keyed.
 
 The key is the SHA-256 of the canonical JSON of ``{"format": RECORD_FORMAT, "seed": seed,
-"settings": {"scenario": every scenario field, "method": name, "config": every config
-field}}``. Every field is keyed, defaults included: adding a config or scenario field changes
-the key of every episode of that method or family, so an episode run by older code is never
-taken for one the new code would run (the cost: such episodes run again, or are re-keyed on
-purpose with `coord migrate`). The key covers the inputs, not the code: a behaviour change
-without a new setting needs a new RECORD_FORMAT (or a new results file). File paths and
-experiment names are not keyed.
+"settings": {"scenario": its fields, "method": name, "config": its fields, "plugins": the
+sources of the plugins it uses, if any}}``, where a field declared with `config.option` is left
+out while it sits at its neutral value. So a new option whose default keeps the old behaviour
+leaves every stored key as it was, and an episode at any other value of it is keyed apart;
+a field added without `option` is keyed at every value (stored episodes then run again: never
+a stale reuse). The stored settings hold every field. The key covers the inputs, not the
+code: a behaviour change without a new setting needs a new RECORD_FORMAT (or a new results
+file). File paths and experiment names are not keyed.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from typing import Any
 
 from coord import config
 from coord.controllers import base as controllers
+from coord.experiments.plugins import Plugin, owner
 from coord.sim import scenarios
 
 RECORD_FORMAT = 2  # 1: the legacy store (keyed by experiment name and params); 2: content keys
@@ -42,6 +44,7 @@ class Job:
     method_params: dict[str, Any]   # the experiment's controller overrides
     run: int
     seed: int
+    plugins: tuple[Plugin, ...] = ()  # the experiment's (imported before it runs)
 
     @property
     def params(self) -> dict[str, Any]:
@@ -60,6 +63,7 @@ class Task:
     config: dict[str, Any]          # the resolved controller config (checked in the worker)
     seed: int
     settings: dict[str, Any] = field(repr=False, default_factory=dict)
+    plugins: tuple[Plugin, ...] = ()
 
 
 def canonical_json(obj: Any) -> str:
@@ -99,8 +103,40 @@ class Resolver:
             self._configs[ckey] = resolved_config(job.method, job.method_params)
         scenario, cfg = self._scenarios[skey], self._configs[ckey]
         settings = {"scenario": config.as_dict(scenario), "method": job.method, "config": cfg}
-        return Task(episode_key(settings, job.seed), scenario, job.method, job.method_params,
-                    cfg, job.seed, settings)
+        used = plugin_digests(job.method, scenario, cfg, job.plugins)
+        if used:  # only then: episodes of no plugin keep their keys
+            settings["plugins"] = used
+        keyed = {**settings,
+                 "scenario": without_neutral(settings["scenario"], type(scenario)),
+                 "config": without_neutral(cfg, controllers.config_class(job.method))}
+        return Task(episode_key(keyed, job.seed), scenario, job.method, job.method_params,
+                    cfg, job.seed, settings, job.plugins)
+
+
+def without_neutral(values: dict[str, Any], cls: type) -> dict[str, Any]:
+    """`values` (a config's or scenario's fields) without the fields declared with
+    `config.option` that sit at their neutral value: what the episode key covers."""
+    neutral = config.neutral_values(cls)
+    return {k: v for k, v in values.items()
+            if k not in neutral or canonical_json(v) != canonical_json(neutral[k])}
+
+
+def plugin_digests(method: str, scenario: Any, cfg: dict[str, Any],
+                   plugins: tuple[Plugin, ...]) -> dict[str, str]:
+    """The source digests of the plugins defining this episode's method, config class, QP
+    blocks or scenario family (module -> digest)."""
+    if not plugins:
+        return {}
+    from coord.controllers.qp import constraints
+
+    parts: list[Any] = [controllers.controller_class(method), controllers.config_class(method),
+                        scenario]
+    for entry in cfg.get("constraints") or ():
+        name = entry if isinstance(entry, str) else entry.get("name")
+        if name in constraints.known():
+            parts.append(constraints.block_class(name))
+    owners = {p for part in parts if (p := owner(part, plugins)) is not None}
+    return {p.module: p.digest for p in sorted(owners, key=lambda p: p.module)}
 
 
 def resolve(job: Job) -> Task:

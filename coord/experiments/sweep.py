@@ -14,6 +14,7 @@ asked (`retry_failed`).
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import sys
 import time
@@ -28,6 +29,7 @@ from tqdm import tqdm
 from coord import config, presets
 from coord.controllers import base as controllers
 from coord.errors import CoordError
+from coord.experiments import plugins
 from coord.experiments.episodes import Job, Resolver, Task
 from coord.experiments.executors import task as tasks
 from coord.experiments.executors.local import SerialExecutor
@@ -54,6 +56,7 @@ class Experiment:
     description: str = ""
     table: str = ""                    # the paper table ("table1") it is compared with;
     # empty: the name is the table (files that predate the key)
+    plugins: tuple[str, ...] = ()      # modules to import first (`coord.experiments.plugins`)
 
     @property
     def table_id(self) -> str:
@@ -87,10 +90,27 @@ class Experiment:
 
 
 def load_experiment(path: str | Path) -> tuple[Experiment, Path]:
-    """Parse and validate an experiment file; returns it and its scenario path."""
+    """Parse and validate an experiment file; returns it and its scenario path (relative
+    paths and plugins are found from the file's folder)."""
     data = config.read_toml(path)
+    if isinstance(data.get("plugins"), list):  # imported first: they may register methods
+        plugins.load(data["plugins"], Path(path).parent, file=str(path))
     exp = config.build(Experiment, data, file=str(path))
-    scenario_path = (Path(path).parent / exp.scenario).resolve()
+    return exp, validate(exp, Path(path).parent, str(path))
+
+
+def prepare(exp: Experiment) -> tuple[Experiment, Path]:
+    """An `Experiment` built in Python, checked as a file's would be (paths and plugins
+    relative to the working directory); returns it (fields coerced) and its scenario path."""
+    source = f"Experiment {getattr(exp, 'name', '')!r}"
+    plugins.load(list(exp.plugins), Path.cwd(), file=source)
+    exp = config.build(Experiment, dataclasses.asdict(exp), file=source)
+    return exp, validate(exp, Path.cwd(), source)
+
+
+def validate(exp: Experiment, base: Path, path: str) -> Path:
+    """Every method, preset and grid point of `exp` valid and buildable; its scenario path."""
+    scenario_path = (base / exp.scenario).resolve()
     for method in exp.methods:
         params, scen = presets.expand(method, exp.method_params.get(method), file=str(path),
                                       field=f"method_params.{method}.preset")
@@ -113,7 +133,7 @@ def load_experiment(path: str | Path) -> tuple[Experiment, Path]:
         except CoordError as err:
             raise CoordError(err.problem, file=f"{path} [grid] {point}" if point else
                              str(scenario_path), field=err.field) from None
-    return exp, scenario_path
+    return scenario_path
 
 
 def grid_points(exp: Experiment) -> list[dict[str, Any]]:
@@ -134,7 +154,7 @@ def jobs(exp: Experiment, scenario_path: Path, runs: int | None = None) -> list[
     for method in exp.methods:
         params, scen = presets.expand(method, exp.method_params.get(method, {}))
         out += [Job(exp.name, exp.table_id, str(scenario_path), {**scen, **point}, method,
-                    params, r, run_seed(exp.seed, r))
+                    params, r, run_seed(exp.seed, r), plugins.loaded(exp.plugins))
                 for point in grid_points(exp) for r in range(n)]
     return out
 
@@ -164,12 +184,14 @@ class SweepResult:
         return text
 
 
-def sweep(path: str | Path, store: ResultStore, *, runs: int | None = None,
+def sweep(experiment: str | Path | Experiment, store: ResultStore, *, runs: int | None = None,
           executor: tasks.Executor | None = None, progress: bool = True,
           retry_failed: bool = False, timeout: float | None = tasks.DEFAULT_TIMEOUT_S
           ) -> SweepResult:
-    """Run every episode of the experiment whose key is not stored for it (module docstring)."""
-    exp, scenario_path = load_experiment(path)
+    """Run every episode of the experiment (a file, or an `Experiment`) whose key is not
+    stored for it (module docstring)."""
+    exp, scenario_path = (prepare(experiment) if isinstance(experiment, Experiment)
+                          else load_experiment(experiment))
     executor = executor or SerialExecutor(timeout=timeout)
     resolver = Resolver()
     pairs = [(job, resolver.resolve(job)) for job in jobs(exp, scenario_path, runs)]

@@ -114,7 +114,7 @@ class ProcessExecutor:
         try:
             exhausted = False
             while True:
-                for i, w in enumerate(pool):
+                for w in pool:
                     if w.task is None and not exhausted:
                         item = retry.pop() if retry else (next(source, None), 0)
                         if item[0] is None:

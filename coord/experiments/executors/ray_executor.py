@@ -22,6 +22,7 @@ paths; a worker whose config resolves differently records a failure).
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import logging
 import socket
@@ -34,6 +35,7 @@ from coord.errors import CoordError
 from coord.experiments.executors.ray_pool import WarmPool
 from coord.experiments.executors.ray_worker import ENV, episode, prime
 from coord.experiments.executors.task import GRACE_S, TIMEOUT, failure, raised
+from coord.experiments.plugins import pack
 
 if TYPE_CHECKING:
     from coord.experiments.episodes import Task
@@ -228,14 +230,14 @@ class RayExecutor:
                         if task is None:
                             exhausted = True
                             break
-                        ref = remote.remote(task, self.timeout)
+                        ref = remote.remote(pack(task), self.timeout)
                     running[ref] = (task, time.monotonic() + hard if hard else float("inf"))
                 while not exhausted and len(queued) < QUEUED * limit:
                     task = next(source, None)
                     if task is None:
                         exhausted = True
                         break
-                    queued[remote.remote(task, self.timeout)] = task
+                    queued[remote.remote(pack(task), self.timeout)] = task
                 if not running:
                     return
                 nearest = min(d for _, d in running.values())
@@ -284,7 +286,5 @@ def _stop_monitor_first(ray: Any) -> None:
     node = getattr(node, "_global_node", None)
     kill = getattr(node, "kill_monitor", None)
     if kill is not None:
-        try:
+        with contextlib.suppress(Exception):  # ray.shutdown stops it anyway
             kill(check_alive=False)
-        except Exception:  # noqa: BLE001,S110 - ray.shutdown stops it anyway
-            pass

@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 from coord.experiments.executors.task import FAILED, GRACE_S, TIMEOUT, failure, raised
 from coord.experiments.executors.warm_worker import LEASE_S, WarmWorker, code_fingerprint
+from coord.experiments.plugins import pack
 
 if TYPE_CHECKING:
     from coord.experiments.episodes import Task
@@ -193,7 +194,7 @@ class WarmPool:
         name, (handle, _) = self.free.popitem()
         sent = time.monotonic()
         deadline = float("inf") if self.timeout is None else sent + self.timeout + GRACE_S
-        ref = handle.episode.remote(self.token, task, self.timeout)
+        ref = handle.episode.remote(self.token, pack(task), self.timeout)
         self.busy[ref] = Busy(name, handle, task, deadline, tries, sent)
 
     def _answered(self, ref: Any) -> None:

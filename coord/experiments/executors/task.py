@@ -70,12 +70,14 @@ def run_task(task: Task, timeout: float | None) -> dict[str, Any]:
     """Run one resolved episode; its errors and timeout become its record."""
     from coord import config
     from coord.controllers import base as controllers
+    from coord.experiments import plugins
     from coord.experiments.provenance import platform_info
     from coord.experiments.run import run_episode
 
     state = {"fired": False}
     try:
         with watchdog(timeout) as state:
+            task = plugins.unpack(task)  # a task from another process: its plugins first
             built = config.as_dict(controllers.make_controller(task.method,
                                                                task.method_params).cfg)
             if built != task.config:  # e.g. a cluster node with another coord version

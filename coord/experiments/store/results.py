@@ -16,6 +16,7 @@ command that migrates it (`coord migrate`).
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import hashlib
 import importlib.metadata
@@ -424,10 +425,8 @@ class ResultStore:
         def write() -> None:
             with self._conn:
                 self._conn.execute("DELETE FROM claims WHERE owner = ?", (self.owner,))
-        try:
+        with contextlib.suppress(CoordError):  # stale claims: taken over by the next sweep
             self._retry(write)
-        except CoordError:
-            pass  # stale claims are taken over by the next sweep
 
     def delete(self, experiment: str, keys: Iterable[str]) -> int:
         """Delete the rows of these keys for `experiment` (to run them again)."""
