@@ -100,3 +100,18 @@ def test_the_readme_method_table_lists_exactly_the_registered_methods(capsys):
         where = ROOT / "coord" / "controllers" / module.removesuffix("/")
         source = base.controller_class(name).__module__.replace(".", "/")
         assert str(ROOT / source).startswith(str(where.with_suffix(""))), (name, module, source)
+
+
+def test_each_doc_keeps_to_its_reader():
+    """The findings stay short; no doc narrates runs (timestamps, machine load); solvers'
+    README is about the solver package, the controllers' QP and NLP notes beside them."""
+    docs = [README, ROOT / "results" / "README.md", ROOT / "solvers" / "README.md",
+            ROOT / "scenarios" / "paper" / "README.md",
+            ROOT / "coord" / "controllers" / "qp" / "README.md",
+            ROOT / "coord" / "controllers" / "cbf_mpc" / "README.md"]
+    for doc in docs:
+        text = doc.read_text(encoding="utf-8")
+        assert not re.search(r"\d\d:\d\d UTC|load average", text), doc
+    assert len((ROOT / "results" / "README.md").read_bytes()) <= 12_500
+    solvers_text = (ROOT / "solvers" / "README.md").read_text(encoding="utf-8")
+    assert "## The QPs of VPFM-QP" not in solvers_text and "CBF-MPC" not in solvers_text

@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import math
+import textwrap
 from pathlib import Path
 from typing import Any
 
@@ -168,43 +169,58 @@ def _panel_title(key: str | None, value: Any, paper_rows: list[dict[str, Any]]) 
     return f"{key_param(key)} = {shown}" + (f" (density {dens[0]:g} %)" if dens else "")
 
 
+def _short(text: str, width: int = 75) -> str:
+    """A figure label cut to `width` characters (the tables carry the full one)."""
+    return text if len(text) <= width else text[: width - 3] + "..."
+
+
 def outcomes_figure(groups: list[dict[str, Any]], table: dict[str, Any], path: Path) -> None:
-    """Stacked outcome bars with Wilson intervals; paper markers to the right of each bar."""
+    """Stacked horizontal outcome bars with Wilson intervals, one row per configuration (so
+    many variant rows stay readable), one panel per key value; paper markers above each bar."""
     plt = _plt()
     key, rows = table.get("key"), table.get("row", [])
     panels = by_key(groups, key, list(dict.fromkeys(r["method"] for r in rows)))
-    fig, axes = plt.subplots(1, len(panels), squeeze=False,
-                             figsize=(2.0 + 0.55 * max(len(g) for _, g in panels) * len(panels), 5.2))
-    for ax, (value, gs) in zip(axes[0], panels):
-        shown: set[str] = set()
+    sizes = [max(len(gs), 1) for _, gs in panels]
+    fig, axes = plt.subplots(len(panels), 1, squeeze=False,
+                             figsize=(8.5, 1.6 + 0.32 * sum(sizes) + 0.5 * len(panels)),
+                             gridspec_kw={"height_ratios": sizes})
+    shown: set[str] = set()
+    for ax, (value, gs) in zip(axes[:, 0], panels):
         for i, g in enumerate(gs):
-            base = 0.0
+            y, left = len(gs) - 1 - i, 0.0  # the first configuration on top
             for name, (rate, lo, hi) in outcome_shares(g["records"]).items():
-                ax.bar(i, rate, 0.6, bottom=base, color=OUTCOME_COLORS[name],
-                       label=name if i == 0 else None)
+                ax.barh(y, rate, 0.6, left=left, color=OUTCOME_COLORS[name],
+                        label=None if name in shown else name)
+                shown.add(name)
                 if rate > 0 or hi > 0:
-                    ax.errorbar(i - 0.12, base + rate, yerr=[[rate - lo], [hi - rate]],
+                    ax.errorbar(left + rate, y - 0.12, xerr=[[rate - lo], [hi - rate]],
                                 fmt="none", ecolor="k", elinewidth=0.8, capsize=2)
-                base += rate
+                left += rate
             ps = paper_shares(paper_row(rows, g["method"], key, value))
             if ps is not None:
                 top = 0.0
                 for name, marker, text in (("converged", "D", "paper: converged"),
                                            ("deadlock", "v", "paper: converged + deadlock")):
                     top += ps[name]
-                    ax.plot(i + 0.38, min(top, 1.0), marker, color=OUTCOME_COLORS[name],
+                    ax.plot(min(top, 1.0), y + 0.38, marker, color=OUTCOME_COLORS[name],
                             mec="k", ms=6, label=None if text in shown else text)
                     shown.add(text)
-        ax.set_xticks(range(len(gs)), [f"{label(g, key)}\nn={len(g['records'])}" for g in gs],
-                      rotation=60, ha="right", fontsize=7)
-        ax.set_ylim(0, 1.05)
-        ax.set_ylabel("share of runs")
-        ax.set_title(_panel_title(key, value, rows), fontsize=9)
-    handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="upper center", ncol=5, fontsize=7, frameon=False)
-    fig.suptitle(f"{table.get('title', '')}: outcomes (bars: ours, 95 % Wilson intervals; "
-                 "markers: the paper)", fontsize=9, y=0.93)
-    fig.tight_layout(rect=(0, 0, 1, 0.9))
+        ax.set_yticks(range(len(gs)), [f"{_short(label(g, key))} (n={len(g['records'])})"
+                                       for g in reversed(gs)], fontsize=7)
+        ax.set_xlim(0, 1.05)
+        ax.set_ylim(-0.6, len(gs) - 0.4)
+        ax.set_title(_panel_title(key, value, rows), fontsize=9, loc="left")
+    axes[-1][0].set_xlabel("share of runs")
+    handles, labels = [], []
+    for ax in axes[:, 0]:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
+    fig.legend(handles, labels, loc="lower center", ncol=5, fontsize=7, frameon=False)
+    fig.suptitle(textwrap.fill(f"{table.get('title', '')}: outcomes (bars: ours, 95 % Wilson "
+                               "intervals; markers: the paper)", 100), fontsize=9)
+    fig.tight_layout(rect=(0, 0.05, 1, 0.97))
     _save(fig, path)
 
 

@@ -47,7 +47,9 @@ def header(groups_by_table: dict[str, list[dict[str, Any]]], date: str | None = 
             versions += [v for v in g["versions"] if v not in versions]
     vtext = "; ".join(", ".join(f"{k} {v}" for k, v in sorted(d.items()) if v) for d in versions)
     now = ", ".join(f"{k} {v}" for k, v in sorted(package_versions().items()) if v)
-    rows_at = ", ".join(f"`{r[:10]}`" for r in revs) or "-"
+    rows_at = ", ".join(f"`{r[:10]}`" for r in revs[:4]) or "-"
+    if len(revs) > 4:  # the tables' footers list every one
+        rows_at += f" and {len(revs) - 4} more revisions"
     today = date or _dt.date.today().isoformat()
     lines = [f"- generated {today} by `coord report` at git `{git_revision() or '-'}` ({now})",
              f"- CPU: {cpu_name()}",
