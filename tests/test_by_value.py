@@ -346,16 +346,15 @@ def test_vpfm_qp_safety_bound_by_value(reciprocal, v_k):
     world = _world([[0, 0, 0], [1.4, 0, 0]], [(0.4, 0.4), (0.4, 0.4)],
                    targets=[[30.0, 0, 0], [1.4, 0, 0]], v_max=50.0)
     world.dt = 0.1
-    ctrl = make_controller("vpfm_qp", {"speed_limit": False, "omega_limit": False,
-                                       "reciprocal": reciprocal})
+    ctrl = make_controller("vpfm_qp", {"constraints": [
+        {"name": "robots", "reciprocal": reciprocal}, "walls", "user"]})
     ctrl.reset(world, np.random.default_rng(0))
     world.velocities[1] = [v_k, 0.0, 0.0]
     xi = ctrl.command(world, 0.0).velocities[0]
     budget = 0.5 * (1.0 - 0.02) / 0.1
     expected = budget / 2 if reciprocal else v_k + budget
     np.testing.assert_allclose(xi, [expected, 0.0, 0.0], atol=1e-5)
-    free = make_controller("vpfm_qp", {"speed_limit": False, "omega_limit": False,
-                                       "safety": False})
+    free = make_controller("vpfm_qp", {"constraints": []})
     free.reset(world, np.random.default_rng(0))
     assert free.command(world, 0.0).velocities[0, 0] > expected + 1.0  # the bound is active
 
@@ -367,7 +366,7 @@ def test_vpfm_qp_stops_short_of_a_wall_by_the_same_bound():
                    v_max=50.0)
     world.walls = [(rectangle(0.5, 4.0), np.array([1.45, 0.0, 0.0]))]  # inner face at x = 1.2
     world.dt = 0.1
-    ctrl = make_controller("vpfm_qp", {"speed_limit": False})
+    ctrl = make_controller("vpfm_qp", {"constraints": ["robots", "walls", "user", "omega"]})
     ctrl.reset(world, np.random.default_rng(0))
     xi = ctrl.command(world, 0.0).velocities[0]
     d = 1.2 - 0.2 * np.sqrt(2)

@@ -170,11 +170,11 @@ def test_jit_without_a_c_compiler_warns_and_keeps_the_interpreted_functions(monk
     assert jit_options()["jit"] is True
 
 
-def test_the_older_key_solver_still_names_the_nlp_back_end():
-    """`solver` was CBF-MPC's key before the back-ends; it means `nlp_solver`."""
+def test_the_retired_key_solver_names_its_replacement():
+    """`solver` was CBF-MPC's key before the back-ends; it is refused, naming `nlp_solver`."""
     from coord.controllers import make_controller
     from coord.errors import CoordError
 
-    assert make_controller("cbf_mpc", {"solver": "ipopt"}).cfg.nlp_solver == "ipopt"
-    with pytest.raises(CoordError, match="not both"):
-        make_controller("cbf_mpc", {"solver": "ipopt", "nlp_solver": "ipopt"})
+    with pytest.raises(CoordError, match="renamed nlp_solver") as err:
+        make_controller("cbf_mpc", {"solver": "ipopt"})
+    assert err.value.field == "solver"

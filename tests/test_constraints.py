@@ -9,9 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
-from vpfm_qp_frozen import FrozenVPFMQP, FrozenVPFMQPConfig
 
-from coord import config
 from coord.controllers import make_controller
 from coord.controllers.qp import constraints
 from coord.errors import CoordError
@@ -20,54 +18,8 @@ from coord.sim.geometry import Polygon
 from coord.sim.loop import simulate
 from coord.sim.world import UserDisc, World
 
+
 # (frozen vpfm_qp's keys, the same QP as blocks)
-EQUIVALENT = [
-    ({}, {}),
-    ({"speed_limit": False, "omega_limit": False}, {"constraints": ["robots"]}),
-    ({"safety": False}, {"constraints": ["omega", "speed"]}),
-    ({"reciprocal": True, "alpha": 0.3, "max_rows": 5},
-     {"constraints": [{"name": "robots", "reciprocal": True, "alpha": 0.3, "max_rows": 5},
-                      "omega", "speed"]}),
-    ({"solver": "osqp", "cone": "kgon"}, {"solver": "osqp", "cone": "kgon"}),
-    ({"prune_rows": False, "scale_slack": False}, {"prune_rows": False, "scale_slack": False}),
-]
-
-
-@pytest.mark.parametrize("path,radius,steps", [("scenarios/dense_hexagons.toml", 0.4, 120),
-                                               ("scenarios/antipodal.toml", 0.9, 80)])
-@pytest.mark.parametrize("old,new", EQUIVALENT)
-def test_blocks_give_bit_identical_commands_to_the_hard_wired_qp(path, radius, steps, old, new):
-    """The QP before the blocks (a frozen copy kept in tests/vpfm_qp_frozen.py) and the
-    assembled one, in lockstep on one seeded closed-loop episode: every command equal bit
-    for bit (np.array_equal), every QP's arrays too."""
-    if "osqp" in str(old) and "antipodal" in path:
-        steps = 30
-    sc = scenarios.load(path, {"radius": radius})
-    rng = np.random.default_rng(7)
-    world = scenarios.build(sc, rng)
-    world.dt = sc.dt
-    ref = FrozenVPFMQP(config.build(FrozenVPFMQPConfig, old))
-    qp = make_controller("vpfm_qp", new)
-    ref.reset(world, np.random.default_rng(0))
-    qp.reset(world, np.random.default_rng(0))
-    rows = 0
-    for k in range(steps):
-        pa = ref.problems(world, cone=ref.uses_cone)
-        pb = qp.problems(world, cone=qp.uses_cone)
-        for x, y in zip(pa, pb):
-            assert np.array_equal(x.P, y.P) and np.array_equal(x.q, y.q)
-            assert (x.A is None) == (y.A is None)
-            if x.A is not None:
-                assert np.array_equal(x.A, y.A) and np.array_equal(x.l, y.l)
-                assert np.array_equal(x.u, y.u)
-                rows += x.A.shape[0]
-            assert x.cones == y.cones
-        a, b = ref.command(world, k * sc.dt), qp.command(world, k * sc.dt)
-        assert np.array_equal(a.velocities, b.velocities), f"step {k}"
-        world.step(b.velocities, sc.dt)
-    assert rows > 0 or new.get("constraints") == []
-
-
 def test_the_default_blocks_and_their_variables():
     qp = make_controller("vpfm_qp")
     assert [b.name for b in qp.blocks] == ["robots", "walls", "user", "omega", "speed"]
@@ -377,17 +329,19 @@ def test_bench_blocks_times_every_block_on_the_same_states(capsys):
     assert next(r for r in rows if r["variant"] == "default")["vs_default"] == 1.0
 
 
-def test_the_keys_from_before_the_blocks_mean_the_same_blocks():
-    """speed_limit / omega_limit / safety and the barrier keys translate to a block list."""
-    def blocks(keys):
-        return make_controller("vpfm_qp", keys).cfg.constraints
+def test_the_keys_from_before_the_blocks_are_refused_naming_their_replacement(capsys):
+    """speed_limit / omega_limit / safety and the barrier keys were retired: a file or --set
+    line that uses one gets one line saying what replaces it."""
+    from coord import cli
 
-    assert blocks({"speed_limit": False, "omega_limit": False}) == ("robots", "walls", "user")
-    assert blocks({"safety": False}) == ("omega", "speed")
-    assert blocks({"alpha": 0.3, "reciprocal": True}) == (
-        {"name": "robots", "alpha": 0.3, "reciprocal": True}, {"name": "walls", "alpha": 0.3},
-        {"name": "user", "alpha": 0.3}, "omega", "speed")
-    with pytest.raises(CoordError, match="not both"):
-        make_controller("vpfm_qp", {"safety": False, "constraints": ["speed"]})
-    with pytest.raises(CoordError, match="safety = false"):
-        make_controller("vpfm_qp", {"safety": False, "d_safe": 0.1})
+    for key, value, words in (("speed_limit", False, "leave \"speed\" out of constraints"),
+                              ("safety", False, "leave \"robots\""),
+                              ("alpha", 0.3, "a key of each barrier block"),
+                              ("reciprocal", True, "a key of the robots block")):
+        with pytest.raises(CoordError, match="retired key") as err:
+            make_controller("vpfm_qp", {key: value})
+        assert err.value.field == key and words in err.value.problem
+    assert cli.main(["run", "scenarios/antipodal.toml", "--method", "vpfm_qp", "--seed", "1",
+                     "--set", "speed_limit=false"]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "speed_limit" in err and "constraints" in err

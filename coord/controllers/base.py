@@ -10,38 +10,23 @@ from coord.errors import CoordError
 from coord.sim.protocol import Command, Controller, StepInfo, release  # noqa: F401 - re-exported
 
 _REGISTRY: dict[str, tuple[Callable[..., Controller], type]] = {}
-_TRANSLATE: dict[str, Callable[..., dict[str, Any]]] = {}
-_LEGACY: dict[str, tuple[str, ...]] = {}
+_RETIRED: dict[str, dict[str, str]] = {}  # method -> retired key -> what replaces it
 
 
-def register(name: str, config_cls: type, translate: Callable[..., dict[str, Any]] | None = None,
-             legacy: tuple[str, ...] = ()) -> Callable[[type], type]:
+def register(name: str, config_cls: type, *, retired: dict[str, str] | None = None
+             ) -> Callable[[type], type]:
     """Class decorator: make a controller available by `name`; duplicates are refused.
-    `translate(keys, file=...)` maps the keys `legacy` a method once had to its current ones."""
+    `retired` names keys the method once had and what replaces each (a file that still uses
+    one gets that in one line)."""
     def deco(cls: type) -> type:
         if name in _REGISTRY:
             raise ValueError(f"controller {name!r} is already registered")
         _REGISTRY[name] = (cls, config_cls)
-        if translate is not None:
-            _TRANSLATE[name] = translate
-            _LEGACY[name] = legacy
+        if retired:
+            _RETIRED[name] = dict(retired)
         cls.name = name
         return cls
     return deco
-
-
-def renamed(old_to_new: dict[str, str]) -> Callable[..., dict[str, Any]]:
-    """A `translate` for keys that were renamed (an old key beside its new name is an error)."""
-    def translate(keys: dict[str, Any], file: str | None = None) -> dict[str, Any]:
-        out = dict(keys)
-        for old, new in old_to_new.items():
-            if old in out:
-                if new in out:
-                    raise CoordError(f"give {new} (the older name {old} means the same), "
-                                     "not both", file=file, field=old)
-                out[new] = out.pop(old)
-        return out
-    return translate
 
 
 def known() -> list[str]:
@@ -53,8 +38,9 @@ def config_class(name: str) -> type:
 
 
 def config_keys(name: str) -> set[str]:
-    """Every key the method's config takes, its older (translated) keys included."""
-    return set(config.field_names(config_class(name))) | set(_LEGACY.get(name, ()))
+    """Every key the method's config takes (its retired keys too, which are refused with
+    their replacement)."""
+    return set(config.field_names(config_class(name))) | set(_RETIRED.get(name, ()))
 
 
 def controller_class(name: str) -> type:
@@ -75,7 +61,8 @@ def make_controller(name: str, overrides: dict[str, Any] | None = None,
     cls, cfg_cls = _lookup(name)
     keys, _ = presets.expand(name, overrides, file=source)
     keys = presets.strip(keys)
-    if name in _TRANSLATE:
-        keys = _TRANSLATE[name](keys, file=source)
+    for key in keys:
+        if key in _RETIRED.get(name, {}):
+            raise CoordError(f"retired key: {_RETIRED[name][key]}", file=source, field=key)
     cfg = config.build(cfg_cls, keys, file=source, base=cfg_cls())
     return cls(cfg)

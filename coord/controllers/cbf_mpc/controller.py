@@ -36,7 +36,7 @@ import time
 
 import numpy as np
 
-from coord.controllers.base import Command, StepInfo, register, renamed
+from coord.controllers.base import Command, StepInfo, register
 from coord.controllers.cbf_mpc.dual import Piece, dual_distance
 from coord.controllers.cbf_mpc.nlp import CBFMPCConfig, cached_problem, rhs_terms
 from coord.controllers.cbf_mpc.pool import SolvePool, run_attempts, worker_count
@@ -55,8 +55,7 @@ def _pieces(vertices_list: list[np.ndarray]) -> list[Piece]:
     return [Piece.from_vertices(v) for v in vertices_list]
 
 
-@register("cbf_mpc", CBFMPCConfig, legacy=("solver",),
-          translate=renamed({"solver": "nlp_solver"}))  # `solver`: its name before back-ends
+@register("cbf_mpc", CBFMPCConfig, retired={"solver": "renamed nlp_solver"})
 class CBFMPC(Sensing):
     """Decentralized duality-based CBF-MPC: one NLP per robot, solved in turn each step."""
 

@@ -35,7 +35,6 @@ from coord.controllers.base import Command, StepInfo, register
 from coord.controllers.ds.fields import wls_system
 from coord.controllers.ds.vpfm import VPFM, VPFMConfig
 from coord.controllers.qp import constraints as blocks_
-from coord.controllers.qp import legacy_keys
 from coord.controllers.qp.assembly import assemble, block_rows, layout
 from coord.errors import CoordError
 from coord.sim.proximity import sense
@@ -43,6 +42,15 @@ from coord.sim.world import World, limit_speed
 
 CONE_BACKENDS = ("clarabel", "cvxpy-clarabel")
 DEFAULT_CONSTRAINTS = ("robots", "walls", "user", "omega", "speed")
+_BLOCK_KEY = "a key of each barrier block, e.g. constraints = [{{name = \"robots\", {0} = ...}}, ...]"
+RETIRED = {  # VPFM-QP's keys from before its QP was built of constraint blocks
+    "speed_limit": "leave \"speed\" out of constraints (false) or list it (true)",
+    "omega_limit": "leave \"omega\" out of constraints (false) or list it (true)",
+    "safety": "leave \"robots\", \"walls\", \"user\" out of constraints (false)",
+    "alpha": _BLOCK_KEY.format("alpha"), "d_safe": _BLOCK_KEY.format("d_safe"),
+    "max_rows": _BLOCK_KEY.format("max_rows"),
+    "reciprocal": "a key of the robots block: {name = \"robots\", reciprocal = true}",
+}
 
 
 @dataclass(frozen=True)
@@ -94,9 +102,7 @@ class VPFMQPConfig(VPFMConfig):
                 yield f"constraints.{name}.{key}", problem
 
 
-@register("vpfm_qp", VPFMQPConfig, legacy=legacy_keys.KEYS,
-          translate=lambda keys, file=None: legacy_keys.translate(keys, DEFAULT_CONSTRAINTS,
-                                                                  file=file))
+@register("vpfm_qp", VPFMQPConfig, retired=RETIRED)
 class VPFMQP(VPFM):
     """VPFM with its fusion step solved as one small QP per robot by a `solvers` back-end."""
 
