@@ -87,8 +87,8 @@ def strip(params: dict[str, Any]) -> dict[str, Any]:
 
 
 _CODE_MODULATION = {"no_tail_effect": True, "modulation_cutoff": 1.5, "radial_basis": True,
-                    "neighbor_velocity": "code", "combine": "angle"}
-_CODE_OUTPUT = {"fusion_weights": "code", "code_output_filter": True, "accel_in_output": True,
+                    "neighbor_velocity": "public_code", "combine": "angle"}
+_CODE_OUTPUT = {"fusion_weights": "public_code", "code_output_filter": True, "accel_in_output": True,
                 "stop_when_converged": True, "stop_tolerance": 0.03}
 
 register(Preset(
@@ -97,9 +97,9 @@ register(Preset(
     methods={
         "vpfm": {**_CODE_MODULATION, "repulsion_from": "nearest", **_CODE_OUTPUT},
         "vpf": {"repulsion_from": "nearest", **_CODE_OUTPUT},
-        "dsm": {**_CODE_MODULATION, "emergency_gamma": 1.01, "emergency_push": "code",
+        "dsm": {**_CODE_MODULATION, "emergency_gamma": 1.01, "emergency_push": "public_code",
                 **_CODE_OUTPUT},
-        "safe_hdsm": {**_CODE_MODULATION, "safety": "code", **_CODE_OUTPUT},
+        "safe_hdsm": {**_CODE_MODULATION, "safety": "public_code", **_CODE_OUTPUT},
     },
     scenario={"accel_max": 10.0, "alpha_max": 10.0},
 ))

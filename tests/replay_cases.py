@@ -18,16 +18,16 @@ TIMING = {"tpi_s", "tpi_std_s"}
 # DSM under preset public_code at r = 0.1 (the code's emergency push), its keys spelled out
 DSM_CODE = {"radius": 0.1, "accel_max": 10.0, "alpha_max": 10.0, "dsm.accel_in_output": True,
             "dsm.code_output_filter": True, "dsm.combine": "angle", "dsm.emergency_gamma": 1.01,
-            "dsm.emergency_push": "code", "dsm.fusion_weights": "code",
-            "dsm.modulation_cutoff": 1.5, "dsm.neighbor_velocity": "code",
+            "dsm.emergency_push": "public_code", "dsm.fusion_weights": "public_code",
+            "dsm.modulation_cutoff": 1.5, "dsm.neighbor_velocity": "public_code",
             "dsm.no_tail_effect": True, "dsm.radial_basis": True, "dsm.stop_tolerance": 0.03,
             "dsm.stop_when_converged": True}
 SAFE_HDSM_CODE = {"radius": 0.4, "accel_max": 10.0, "alpha_max": 10.0,
                   "safe_hdsm.accel_in_output": True, "safe_hdsm.code_output_filter": True,
-                  "safe_hdsm.fusion_weights": "code", "safe_hdsm.stop_tolerance": 0.03,
+                  "safe_hdsm.fusion_weights": "public_code", "safe_hdsm.stop_tolerance": 0.03,
                   "safe_hdsm.combine": "angle", "safe_hdsm.modulation_cutoff": 1.5,
-                  "safe_hdsm.neighbor_velocity": "code", "safe_hdsm.no_tail_effect": True,
-                  "safe_hdsm.radial_basis": True, "safe_hdsm.safety": "code",
+                  "safe_hdsm.neighbor_velocity": "public_code", "safe_hdsm.no_tail_effect": True,
+                  "safe_hdsm.radial_basis": True, "safe_hdsm.safety": "public_code",
                   "safe_hdsm.stop_when_converged": True}
 CASES = [("table1", "vpfm", {"radius": 0.1}, "antipodal.toml"),
          ("table2", "vpfm", {"radius": 0.1}, "dense_hexagons.toml"),

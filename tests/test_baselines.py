@@ -69,11 +69,11 @@ def test_safe_hdsm_repulsion_switches_on_only_when_approaching(goal_x, approachi
 
 @pytest.mark.parametrize("goal_x", [3.0, -3.0, 0.02])
 def test_safe_hdsm_code_safety_is_the_nearest_neighbours_regulated_push(goal_x):
-    """safety = "code": 0.3 / ((range - 1)(Gamma - 1)) along the nearest neighbour's normal,
+    """safety = "public_code": 0.3 / ((range - 1)(Gamma - 1)) along the nearest neighbour's normal,
     approaching or not, within the receiver's range 1 + (d_goal - 0.05) r_sen / (r_sen + 1)
     (r_sen = 2); none at all 0.02 m from the goal, where the range is below 1."""
     world = _pair(0.05, goal_x)
-    safe, *_ = _robot0_points("safe_hdsm", world, safety="code")
+    safe, *_ = _robot0_points("safe_hdsm", world, safety="public_code")
     dsm, _f, n, d = _robot0_points("dsm", world)
     d_goal = abs(goal_x)
     reach = 1 + (d_goal - 0.05) * 2 / 3 if d_goal < 3 else 3.0
@@ -115,7 +115,7 @@ def test_the_four_methods_share_one_kernel():
 
 
 @pytest.mark.parametrize("option", [{"neighbor_velocity": "approaching_normal"},
-                                    {"neighbor_velocity": "code"}, {"radial_basis": True},
+                                    {"neighbor_velocity": "public_code"}, {"radial_basis": True},
                                     {"no_tail_effect": True}])
 def test_dsm_product_combination_rejects_the_per_neighbour_options(option):
     with pytest.raises(CoordError, match="combine"):

@@ -374,14 +374,14 @@ def test_vpfm_qp_stops_short_of_a_wall_by_the_same_bound():
 
 
 def test_code_safety_push_from_the_nearest_neighbour_only_by_value():
-    """safety = "code": from the nearest neighbour, approaching or not, a push
+    """safety = "public_code": from the nearest neighbour, approaching or not, a push
     0.3 / ((range - 1)(Gamma - 1)) along its normal while Gamma <= range, with range =
     1 + (d_goal - 0.05) r_sen / (r_sen + 1) for d_goal < r_sen + 1 (here d_goal = 1 m)."""
     world = _world([[0, 0, 0], [0.5, 0.0, 0.0], [0.0, 0.62, 0.0]],
                    [(0.4, 0.4), (0.4, 0.4), (0.4, 0.4)],
                    targets=[[-1.0, 0.0, 0.0], [0.5, 0.0, 0.0], [0.0, 0.62, 0.0]])
-    opts = {"combine": "angle", "neighbor_velocity": "code"}
-    code = make_controller("safe_hdsm", {**opts, "safety": "code"})
+    opts = {"combine": "angle", "neighbor_velocity": "public_code"}
+    code = make_controller("safe_hdsm", {**opts, "safety": "public_code"})
     base = make_controller("dsm", opts)
     prox = sense(world)
     att = world.control_targets()
@@ -413,8 +413,8 @@ def test_a_stop_tolerance_not_positive_is_refused(method, keys, field):
 
 
 @pytest.mark.parametrize("keys,field", [
-    ({"emergency_gamma": 1.01, "emergency_push": "code"}, "emergency_push"),  # combine product
-    ({"emergency_gamma": 1.01, "emergency_push": "code", "combine": "angle",
+    ({"emergency_gamma": 1.01, "emergency_push": "public_code"}, "emergency_push"),  # combine product
+    ({"emergency_gamma": 1.01, "emergency_push": "public_code", "combine": "angle",
       "modulation_cutoff": 1.005}, "emergency_push"),  # rows 1.005 <= Gamma < 1.01 unpushed
 ])
 def test_the_code_push_needs_modulated_rows(keys, field):

@@ -121,23 +121,23 @@ def test_lean_profile_leaves_out_refinement_only():
     b = solvers.make_solver("clarabel", "lean").solve_stack_result(stack)
     assert a.ok.all() and b.ok.all()
     assert np.abs(a.x - b.x).max() < 1e-5
-    assert make_controller("vpfm_qp", {"profile": "lean"}).cfg.profile == "lean"
+    assert make_controller("vpfm_qp", {"accuracy": "lean"}).cfg.accuracy == "lean"
     for solver in ("osqp", "cvxpy-clarabel"):  # no iterative refinement to turn off there
         with pytest.raises(CoordError, match="'lean' turns off Clarabel's iterative refinement"):
-            make_controller("vpfm_qp", {"profile": "lean", "solver": solver})
+            make_controller("vpfm_qp", {"accuracy": "lean", "solver": solver})
 
 
 def test_bench_set_reaches_the_timed_controller(capsys):
-    with pytest.raises(CoordError, match="profile"):
-        bench.run(["vpfm_qp"], 2, bench.select_cases(["antipodal_10"]), {"profile": "bogus"})
+    with pytest.raises(CoordError, match="accuracy"):
+        bench.run(["vpfm_qp"], 2, bench.select_cases(["antipodal_10"]), {"accuracy": "bogus"})
     assert cli.main(["bench", "--method", "vpfm_qp", "--case", "antipodal_10", "--steps", "2",
-                     "--set", "profile=lean", "--json"]) == 0
+                     "--set", "accuracy=lean", "--json"]) == 0
     assert cli.main(["bench", "--method", "vpfm", "--case", "antipodal_10", "--steps", "2",
-                     "--set", "profile=lean"]) == 2
+                     "--set", "accuracy=lean"]) == 2
     err = capsys.readouterr().err
     assert "--set" in err and "(for --method vpfm)" in err
     assert cli.main(["bench", "--blocks", "--case", "hexagons_19", "--steps", "2",
-                     "--set", "profile=lean"]) == 2
+                     "--set", "accuracy=lean"]) == 2
     assert "--blocks times fixed variants" in capsys.readouterr().err
 
 

@@ -164,7 +164,7 @@ def test_wls_recovers_a_rigid_motion_exactly():
 
 @pytest.mark.parametrize("option", [
     {"no_tail_effect": True}, {"modulation_cutoff": 1.5}, {"radial_basis": True},
-    {"neighbor_velocity": "approaching_normal"}, {"neighbor_velocity": "code"}, {"combine": "angle"},
+    {"neighbor_velocity": "approaching_normal"}, {"neighbor_velocity": "public_code"}, {"combine": "angle"},
     {"repulsion_from": "nearest"}, {"code_output_filter": True}, {"repulsion": False},
 ])
 def test_each_public_code_departure_is_a_switch_that_changes_the_step(option):
@@ -279,11 +279,11 @@ def test_radial_basis_compresses_the_radial_direction_and_stretches_the_tangent(
 
 
 def test_code_neighbor_velocity_is_the_faded_approaching_normal_plus_rotation():
-    """neighbor_velocity="code": u = e^-(Gamma-1) (1.3 (v_k . n)^+ n + omega_k x (x - x_k,ref));
+    """neighbor_velocity="public_code": u = e^-(Gamma-1) (1.3 (v_k . n)^+ n + omega_k x (x - x_k,ref));
     with f = 0 (x at its attractor) the modulated attraction (2) is (I - M) u."""
     world = _offset_pair()
     world.velocities[1] = [-0.3, 0.1, 0.2]  # approaching robot 0 along its normal, turning
-    ctrl = make_controller("vpfm", {"neighbor_velocity": "code", "repulsion": False})
+    ctrl = make_controller("vpfm", {"neighbor_velocity": "public_code", "repulsion": False})
     prox = sense(world)
     p = int(np.argmax((prox.points[:, 0] + prox.points[:, 1]) * (world.control_owner == 0)))
     row = int(np.flatnonzero(prox.point == p)[0])
@@ -352,7 +352,7 @@ def code_modulation_reference(world: World, prox, cutoff: float) -> np.ndarray:
 def test_code_modulation_matches_a_literal_reading_with_many_neighbours(path, radius, seed,
                                                                         cutoff):
     world = _perturbed_world(path, radius, seed)
-    opts = {"radial_basis": True, "no_tail_effect": True, "neighbor_velocity": "code",
+    opts = {"radial_basis": True, "no_tail_effect": True, "neighbor_velocity": "public_code",
             "combine": "angle", "modulation_cutoff": cutoff, "repulsion": False}
     ctrl = make_controller("vpfm", opts)
     ctrl.reset(world, np.random.default_rng(0))
@@ -380,7 +380,7 @@ def _in_a_notch() -> World:
 def test_code_modulation_matches_the_literal_reading_where_radial_and_normal_oppose():
     world = _in_a_notch()
     ctrl = make_controller("vpfm", {"radial_basis": True, "no_tail_effect": True,
-                                    "neighbor_velocity": "code", "combine": "angle",
+                                    "neighbor_velocity": "public_code", "combine": "angle",
                                     "repulsion": False})
     ctrl.reset(world, np.random.default_rng(0))
     prox = sense(world)

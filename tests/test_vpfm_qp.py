@@ -153,8 +153,8 @@ def test_variable_maps_and_pruned_rows_leave_the_commands_unchanged(solver, prof
     pruned = kept = 0
     for world in _states("scenarios/dense_hexagons.toml", 0.4, 3, 120, 15):
         cone = "soc" if solver == "clarabel" else "kgon"  # the form the back-end gets
-        ref = make_controller("vpfm_qp", {**PLAIN, "profile": "high_accuracy", "cone": cone})
-        qp = make_controller("vpfm_qp", {"solver": solver, "profile": profile, **opts})
+        ref = make_controller("vpfm_qp", {**PLAIN, "accuracy": "high_accuracy", "cone": cone})
+        qp = make_controller("vpfm_qp", {"solver": solver, "accuracy": profile, **opts})
         for c in (ref, qp):
             c.reset(world, np.random.default_rng(0))
         a, b = ref.command(world, 0.0), qp.command(world, 0.0)
@@ -195,10 +195,10 @@ def test_pruned_rows_are_exactly_those_every_command_within_the_limits_meets():
     assert dropped_n > 0 and kept_n > 0  # both kinds occur along the episode
 
 def test_the_code_fusion_weights_enter_the_qp_as_they_enter_vpfm():
-    """fusion_weights = "code" (w - 1, zero beyond the sensing range) weighs the QP's least
+    """fusion_weights = "public_code" (w - 1, zero beyond the sensing range) weighs the QP's least
     squares as it weighs VPFM's fusion: with no constraints the two agree, and differ from
     the paper's weights."""
-    code = {"fusion_weights": "code"}
+    code = {"fusion_weights": "public_code"}
     differ = 0
     for world in _states("scenarios/dense_hexagons.toml", 0.4, 3, 60, 6):
         ref, qp = make_controller("vpfm", code), make_controller("vpfm_qp", {**OFF, **code,

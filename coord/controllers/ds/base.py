@@ -35,7 +35,7 @@ class CodeOutput:
     # (no control point in a neighbour's repulsion range, or receiving a safety push) stopped
     stop_tolerance: float | None = None  # code: 0.03 (m and rad): "converged" for the stop;
     # None: the scenario's tolerances (the metric's)
-    fusion_weights: Literal["paper", "code"] = "paper"  # (14); code: w_j = r_sen / (Gamma -
+    fusion_weights: Literal["paper", "public_code"] = "paper"  # (14); code: w_j = r_sen / (Gamma -
     # 1) - 1, zero from Gamma = r_sen + 1 on (all zero: uniform), so far points drop out
 
     def output_problems(self):
@@ -85,12 +85,12 @@ class DSController:
 
     def point_velocities(self, world: World, prox) -> tuple[np.ndarray, np.ndarray]:
         """Desired velocity and fusion weight of every control point (1)-(14) (the weight in
-        the public code's form with `fusion_weights = "code"`); records per robot in
+        the public code's form with `fusion_weights = "public_code"`); records per robot in
         `self.repelled` whether a repulsion acts on one of its points (for output stages)."""
         self.attractors = self.control_targets(world)  # the targets may move (dynamic attractors)
         xdot, weight, repelled = point_velocities(world, prox, self.attractors, self.switches)
         self.repelled = np.bincount(world.control_owner, repelled, world.n) > 0
-        if self.cfg.fusion_weights == "code":
+        if self.cfg.fusion_weights == "public_code":
             weight = code_fusion_weights(weight, world.control_owner, world.n)
         return xdot, weight
 

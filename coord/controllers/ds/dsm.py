@@ -32,7 +32,7 @@ class DSMConfig(CodeModulation, CodeOutput):
     # buffered Gamma (9) for every method; "plain": Gamma = d + 1, the textbook form of [23]
     distance: Literal["buffer", "plain"] = "buffer"
     beta: float = 0.01  # used only with distance = "buffer"
-    neighbor_velocity: Literal["none", "full", "approaching_normal", "code"] = "none"  # (2)
+    neighbor_velocity: Literal["none", "full", "approaching_normal", "public_code"] = "none"  # (2)
     saturate_attraction: bool = False  # clip f (1) to v_max before modulation
     combine: Literal["product", "linear", "angle"] = "product"  # [23]'s product of weighted
     # modulations; "linear": VPFM's weighted average (7)(8); "angle": the public code's
@@ -40,7 +40,7 @@ class DSMConfig(CodeModulation, CodeOutput):
     emergency_gamma: float | None = None  # code: 1.01 (about the buffer's edge); None: off.
     # The public code's (GitHub Mikasatlx/VPFM-BioRob-EPFL, its LASA library's "repulsive
     # obstacle") emergency push on a control point with Gamma below this, in the form below
-    emergency_push: Literal["code", "v_max"] = "v_max"  # "code": the code's form, the modulated
+    emergency_push: Literal["public_code", "v_max"] = "v_max"  # "public_code": the code's form, the modulated
     # velocity of each such neighbour replaced by a radial push of 5 ((g_e / Gamma)^5 - g_e)
     # away from its reference point (0.18 m/s on the buffer), before the neighbours are
     # combined; "v_max": a stronger reading, the approach toward the nearest such neighbour
@@ -55,18 +55,18 @@ class DSMConfig(CodeModulation, CodeOutput):
         yield from self.output_problems()
         if self.emergency_gamma is not None and not self.emergency_gamma > 1:
             yield "emergency_gamma", f"must exceed 1, got {self.emergency_gamma}"
-        code_push = self.emergency_gamma is not None and self.emergency_push == "code"
+        code_push = self.emergency_gamma is not None and self.emergency_push == "public_code"
         if code_push and self.combine == "product":
-            yield "emergency_push", "'code' needs combine = 'linear' or 'angle'"
+            yield "emergency_push", "'public_code' needs combine = 'linear' or 'angle'"
         if (code_push and self.modulation_cutoff is not None
                 and self.emergency_gamma > self.modulation_cutoff):
-            yield "emergency_push", ("'code' pushes only where a row modulates: emergency_gamma "
+            yield "emergency_push", ("'public_code' pushes only where a row modulates: emergency_gamma "
                                      "must not exceed modulation_cutoff")
         pairwise = (self.no_tail_effect or self.radial_basis
-                    or self.neighbor_velocity in ("code", "approaching_normal"))
+                    or self.neighbor_velocity in ("public_code", "approaching_normal"))
         if self.combine == "product" and pairwise:
             yield "combine", ("no_tail_effect, radial_basis and neighbor_velocity = "
-                              "'approaching_normal' or 'code' need combine = 'linear' or 'angle'")
+                              "'approaching_normal' or 'public_code' need combine = 'linear' or 'angle'")
 
     def switches(self, repulsion: str = "none") -> Switches:
         return Switches(repulsion=REPULSION[repulsion], distance=DISTANCE[self.distance],
@@ -75,7 +75,7 @@ class DSMConfig(CodeModulation, CodeOutput):
                         combine=COMBINE[self.combine],
                         saturate_attraction=self.saturate_attraction,
                         emergency_gamma=self.emergency_gamma or 0.0,
-                        emergency_code=self.emergency_push == "code")
+                        emergency_code=self.emergency_push == "public_code")
 
 
 @register("dsm", DSMConfig)

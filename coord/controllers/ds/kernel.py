@@ -46,10 +46,10 @@ COMBINE = {"linear": COMBINE_LINEAR, "angle": COMBINE_ANGLE, "product": COMBINE_
 FROM_LARGEST, FROM_NEAREST = 0, 1
 REPULSION_FROM = {"largest": FROM_LARGEST, "nearest": FROM_NEAREST}
 # what part of the neighbour's point velocity enters (2); "none" treats neighbours as static;
-# "code": the public code's one velocity per point shared by all neighbours (`_code_velocity`)
+# "public_code": the public code's one velocity per point shared by all neighbours (`_code_velocity`)
 NBR_FULL, NBR_APPROACHING_NORMAL, NBR_NONE, NBR_CODE = 0, 1, 2, 3
 NEIGHBOR_VELOCITY = {"full": NBR_FULL, "approaching_normal": NBR_APPROACHING_NORMAL,
-                     "none": NBR_NONE, "code": NBR_CODE}
+                     "none": NBR_NONE, "public_code": NBR_CODE}
 _CODE_NORMAL_GAIN = 1.3  # the public code's gain on a neighbour's approaching normal speed
 # the distance function Gamma_k(d)
 DIST_BUFFER, DIST_PLAIN = 0, 1
@@ -77,8 +77,8 @@ class Switches(NamedTuple):
     combine: int = COMBINE_LINEAR       # COMBINE
     repulsion_from: int = FROM_LARGEST  # REPULSION_FROM
     saturate_attraction: bool = False  # clip f(x) (1) to the robot's v_max before modulation
-    gamma_crit_lo: float = 1.1  # Safe-HDSM critical Gamma near the goal
-    gamma_crit_hi: float = 1.3  # ... and far from it
+    gamma_crit_near: float = 1.1  # Safe-HDSM critical Gamma near the goal
+    gamma_crit_far: float = 1.3  # ... and far from it
     emergency_gamma: float = 0.0  # > 1: a point with Gamma below it gets DSM's emergency push
     emergency_code: bool = False  # the push's form: the public code's (replaces the row's
     # modulated velocity by a radial push) or ours (v_max along n added after the combination)
@@ -106,7 +106,7 @@ def point_velocities(world: World, prox: Proximity, attractors: np.ndarray,
 def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, vel, buffer, r_sen,
             d_hat, v_push, n_robots, modulation, repulsion, distance, c_n, c_e, beta,
             no_tail_effect, cutoff, radial_basis, neighbor_velocity, combine, repulsion_from,
-            saturate_attraction, gamma_crit_lo, gamma_crit_hi,
+            saturate_attraction, gamma_crit_near, gamma_crit_far,
             emergency_gamma, emergency_code):  # pragma: no cover
     n_pts = points.shape[0]
     f = np.empty((n_pts, 2))
@@ -126,7 +126,7 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
         d = max(dist[r], _MIN_DISTANCE)
         gam[r] = gamma_buffer(d, buffer[nbr[r]], beta) if distance == DIST_BUFFER else gamma_plain(d)
         w_row[r] = dynamic_weight(gam[r], r_sen[robot[r]])
-    shared = np.zeros((n_pts, 2))  # "code": the one neighbour velocity of each point
+    shared = np.zeros((n_pts, 2))  # "public_code": the one neighbour velocity of each point
     if modulation and neighbor_velocity == NBR_CODE:
         _code_velocity(points, point, nbr, gam, w_row, normal, poses, vel, cutoff, shared)
     for r in range(len(point)):
@@ -167,7 +167,7 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
             elif combine == COMBINE_LINEAR:  # (7)
                 acc[p, 0] += w * vx
                 acc[p, 1] += w * vy
-            else:  # angles of the modulated relative velocities from f - u (u: "code" only)
+            else:  # angles of the modulated relative velocities from f - u (u: "public_code" only)
                 bx, by = fx - shared[p, 0], fy - shared[p, 1]
                 rx, ry = vx - shared[p, 0], vy - shared[p, 1]
                 acc[p, 0] += w * np.arctan2(bx * ry - by * rx, bx * rx + by * ry)
@@ -210,7 +210,7 @@ def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, v
             if approach <= 0.0:
                 continue
             g = gam[r]
-            g_crit = critical_gamma(d_hat[i], buffer[i], r_sen[i], gamma_crit_lo, gamma_crit_hi)
+            g_crit = critical_gamma(d_hat[i], buffer[i], r_sen[i], gamma_crit_near, gamma_crit_far)
             s = safety_gain(g, g_crit)
             repelled[p] = repelled[p] or s > 0.0
             if s > rep_key[p]:
@@ -322,14 +322,14 @@ def _stamped_entry(stamp: str):
     def kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, vel, buffer,
                r_sen, d_hat, v_push, n_robots, modulation, repulsion, distance, c_n, c_e, beta,
                no_tail_effect, cutoff, radial_basis, neighbor_velocity, combine, repulsion_from,
-               saturate_attraction, gamma_crit_lo, gamma_crit_hi,
+               saturate_attraction, gamma_crit_near, gamma_crit_far,
                emergency_gamma, emergency_code):  # pragma: no cover
         stamp  # noqa: B018 - a closure variable, so part of numba's cache key
         return _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, vel,
                        buffer, r_sen, d_hat, v_push, n_robots, modulation, repulsion, distance,
                        c_n, c_e, beta, no_tail_effect, cutoff, radial_basis, neighbor_velocity,
-                       combine, repulsion_from, saturate_attraction, gamma_crit_lo,
-                       gamma_crit_hi, emergency_gamma, emergency_code)
+                       combine, repulsion_from, saturate_attraction, gamma_crit_near,
+                       gamma_crit_far, emergency_gamma, emergency_code)
 
     return kernel
 

@@ -8,7 +8,7 @@ lies in [1.1, 1.3], regulated on the receiving side by the robot's own distance 
 There is no attractor-repulsor coupling: a converged robot does not move, so it gets no
 safety velocity and stays non-reactive.
 
-`safety = "code"` is the paper's public code's version instead: from the nearest neighbour
+`safety = "public_code"` is the paper's public code's version instead: from the nearest neighbour
 only, whether approaching or not, gain 0.3 / ((range - 1)(Gamma - 1)) inside a range of
 Gamma < r_sen + 1 that shrinks to 1 as the receiving robot nears its goal.
 """
@@ -29,7 +29,7 @@ class SafeHDSMConfig(DSMConfig):
     gamma_crit_near: float = 1.1  # critical Gamma within the buffer of the robot's goal ([25])
     gamma_crit_far: float = 1.3  # ... beyond its sensing radius ([25]); linear in between
     # code: the paper's public code's safety module (its own range; gamma_crit_* then unused)
-    safety: Literal["ref25", "code"] = "ref25"
+    safety: Literal["ref25", "public_code"] = "ref25"
 
     def check(self):
         yield from super().check()
@@ -37,9 +37,9 @@ class SafeHDSMConfig(DSMConfig):
             yield "gamma_crit_near", "need 1 < gamma_crit_near <= gamma_crit_far"
 
     def switches(self, repulsion: str = "safety") -> Switches:
-        repulsion = "code_safety" if self.safety == "code" else repulsion  # the chosen module
-        return super().switches(repulsion)._replace(gamma_crit_lo=self.gamma_crit_near,
-                                                    gamma_crit_hi=self.gamma_crit_far)
+        repulsion = "code_safety" if self.safety == "public_code" else repulsion  # the chosen module
+        return super().switches(repulsion)._replace(gamma_crit_near=self.gamma_crit_near,
+                                                    gamma_crit_far=self.gamma_crit_far)
 
 
 @register("safe_hdsm", SafeHDSMConfig)

@@ -34,10 +34,10 @@ class VPFMConfig(CodeModulation, CodeOutput):
     repulsion: bool = True  # eq. (10)-(13); False leaves the modulated attraction only
     # --- departures of the paper's public code (GitHub Mikasatlx/VPFM-BioRob-EPFL) from the
     # paper, each off by default ---
-    # code ("code"): one neighbour velocity per point, weighted over the modulating neighbours,
+    # code ("public_code"): one neighbour velocity per point, weighted over the modulating neighbours,
     # 1.3 e^-(Gamma-1) x the approaching normal part of the linear velocity plus e^-(Gamma-1) x
     # the rotational part; "approaching_normal": each neighbour's point velocity's normal part
-    neighbor_velocity: Literal["full", "approaching_normal", "code"] = "full"
+    neighbor_velocity: Literal["full", "approaching_normal", "public_code"] = "full"
     combine: Literal["linear", "angle"] = "linear"  # code: angle-space weighted sum, not (7)
     repulsion_from: Literal["largest", "nearest"] = "largest"  # code: the nearest object only
 

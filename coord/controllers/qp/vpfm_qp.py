@@ -50,6 +50,7 @@ RETIRED = {  # VPFM-QP's keys from before its QP was built of constraint blocks
     "alpha": _BLOCK_KEY.format("alpha"), "d_safe": _BLOCK_KEY.format("d_safe"),
     "max_rows": _BLOCK_KEY.format("max_rows"),
     "reciprocal": "a key of the robots block: {name = \"robots\", reciprocal = true}",
+    "profile": "renamed accuracy",
 }
 
 
@@ -58,7 +59,7 @@ class VPFMQPConfig(VPFMConfig):
     solver: str = "clarabel"  # a back-end of `solvers.available()` (ADMM, osqp, needs many
     # iterations here: H is ill-conditioned when one control point dominates the weights)
     # `solvers` settings; "lean": default without Clarabel's iterative refinement (faster)
-    profile: Literal["default", "realtime", "high_accuracy", "lean"] = "default"
+    accuracy: Literal["default", "realtime", "high_accuracy", "lean"] = "default"
     # the QP's blocks (`coord methods` lists them), each a name or {name = "...", keys...}
     constraints: tuple[str | dict[str, Any], ...] = DEFAULT_CONSTRAINTS
     cone: Literal["auto", "soc", "kgon"] = "auto"  # auto: a cone where the back-end has cones
@@ -78,8 +79,8 @@ class VPFMQPConfig(VPFMConfig):
         if self.solver not in solvers.available():
             yield "solver", (f"unknown back-end {self.solver!r} "
                              f"(available: {', '.join(solvers.available())})")
-        if self.profile == "lean" and self.solver != "clarabel":
-            yield "profile", f"'lean' turns off Clarabel's iterative refinement; {self.solver} has none"
+        if self.accuracy == "lean" and self.solver != "clarabel":
+            yield "accuracy", f"'lean' turns off Clarabel's iterative refinement; {self.solver} has none"
         if self.cone == "soc" and self.solver not in CONE_BACKENDS:
             yield "cone", f"{self.solver} has no cones (use cone = 'kgon' or 'auto')"
         if self.solver == "lstsq" and self.constraints:
@@ -120,7 +121,7 @@ class VPFMQP(VPFM):
             b.start(world)
         if not hasattr(self, "solver"):  # built once per episode, updated every step
             self.last_map: np.ndarray | None = None
-            self.solver = solvers.make_solver(self.cfg.solver, self.cfg.profile)
+            self.solver = solvers.make_solver(self.cfg.solver, self.cfg.accuracy)
 
     @property
     def n_vars(self) -> int:
