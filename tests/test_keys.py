@@ -108,3 +108,16 @@ def test_a_declared_neutral_value_never_changes():
 def test_option_refuses_a_mutable_default():
     with pytest.raises(TypeError):
         config.option([1, 2])
+
+
+@pytest.mark.parametrize("method, key, value, words", [
+    ("dsm", "saturate_attraction", False, "not clipped"),
+    ("safe_hdsm", "saturate_attraction", True, "not clipped"),
+    ("vpfm_qp", "profile", "lean", "renamed accuracy"),
+])
+def test_a_retired_key_names_what_replaced_it(method, key, value, words):
+    from coord.errors import CoordError
+
+    with pytest.raises(CoordError, match="retired key") as err:
+        controllers.make_controller(method, {key: value})
+    assert err.value.field == key and words in err.value.problem

@@ -33,7 +33,6 @@ class DSMConfig(CodeModulation, CodeOutput):
     distance: Literal["buffer", "plain"] = "buffer"
     beta: float = 0.01  # used only with distance = "buffer"
     neighbor_velocity: Literal["none", "full", "approaching_normal", "public_code"] = "none"  # (2)
-    saturate_attraction: bool = False  # clip f (1) to v_max before modulation
     combine: Literal["product", "linear", "angle"] = "product"  # [23]'s product of weighted
     # modulations; "linear": VPFM's weighted average (7)(8); "angle": the public code's
     # angle-space weighted sum
@@ -73,11 +72,13 @@ class DSMConfig(CodeModulation, CodeOutput):
                         c_n=self.c_n, c_e=self.c_e, beta=self.beta, **self.modulation_switches(),
                         neighbor_velocity=NEIGHBOR_VELOCITY[self.neighbor_velocity],
                         combine=COMBINE[self.combine],
-                        saturate_attraction=self.saturate_attraction,
                         emergency_gamma=self.emergency_gamma or 0.0,
                         emergency_code=self.emergency_push == "public_code")
 
 
-@register("dsm", DSMConfig)
+RETIRED = {"saturate_attraction": "removed: the attraction (1) is not clipped before the modulation"}
+
+
+@register("dsm", DSMConfig, retired=RETIRED)
 class DSM(DSController):
     """Modulated attraction on control points, fused rigidly; static once converged."""

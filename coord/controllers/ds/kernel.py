@@ -76,7 +76,6 @@ class Switches(NamedTuple):
     neighbor_velocity: int = NBR_FULL   # NEIGHBOR_VELOCITY
     combine: int = COMBINE_LINEAR       # COMBINE
     repulsion_from: int = FROM_LARGEST  # REPULSION_FROM
-    saturate_attraction: bool = False  # clip f(x) (1) to the robot's v_max before modulation
     gamma_crit_near: float = 1.1  # Safe-HDSM critical Gamma near the goal
     gamma_crit_far: float = 1.3  # ... and far from it
     emergency_gamma: float = 0.0  # > 1: a point with Gamma below it gets DSM's emergency push
@@ -91,29 +90,25 @@ def point_velocities(world: World, prox: Proximity, attractors: np.ndarray,
     (W = I)."""
     d_hat = np.hypot(world.poses[:, 0] - world.targets[:, 0],
                      world.poses[:, 1] - world.targets[:, 1])  # shared by local communication
-    f_max = world.v_max[world.control_owner] if sw.saturate_attraction else np.full(
-        len(prox.points), np.inf)
     v_push = world.v_max[world.control_owner]  # the emergency push's speed
     poses, vel, buffer, r_sen = world.poses, world.velocities, world.buffer, world.sensing_radius
     if world.n_obstacles:
         poses, vel, buffer, r_sen, d_hat = with_obstacles(world, d_hat)
-    return _KERNEL(prox.points, attractors, f_max, prox.point, prox.robot, prox.neighbor,
+    return _KERNEL(prox.points, attractors, prox.point, prox.robot, prox.neighbor,
                    prox.distance, prox.normal, poses, vel, buffer, r_sen, d_hat, v_push, world.n,
                    *sw)
 
 
 @numba.njit(nogil=True)  # not cached itself: compiled into the stamped entry point below
-def _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, vel, buffer, r_sen,
+def _kernel(points, attractors, point, robot, nbr, dist, normal, poses, vel, buffer, r_sen,
             d_hat, v_push, n_robots, modulation, repulsion, distance, c_n, c_e, beta,
             no_tail_effect, cutoff, radial_basis, neighbor_velocity, combine, repulsion_from,
-            saturate_attraction, gamma_crit_near, gamma_crit_far,
-            emergency_gamma, emergency_code):  # pragma: no cover
+            gamma_crit_near, gamma_crit_far, emergency_gamma, emergency_code):  # pragma: no cover
     n_pts = points.shape[0]
     f = np.empty((n_pts, 2))
     for p in range(n_pts):
-        fx, fy = attraction(points[p, 0], points[p, 1], attractors[p, 0], attractors[p, 1])  # (1)
-        scale = min(1.0, f_max[p] / max(np.hypot(fx, fy), 1e-300))
-        f[p, 0], f[p, 1] = scale * fx, scale * fy
+        f[p, 0], f[p, 1] = attraction(points[p, 0], points[p, 1], attractors[p, 0],
+                                      attractors[p, 1])  # (1)
     w_sum = np.zeros(n_pts)
     acc = np.zeros((n_pts, 3))  # linear: sum w v; angle: sum w angle, sum w |v|
     weight = np.zeros(n_pts)
@@ -319,16 +314,15 @@ def _stamped_entry(stamp: str):
     closure holds `stamp`, so an edit of any inlined source gives a new key (a recompile)."""
 
     @numba.njit(cache=True, nogil=True)
-    def kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, vel, buffer,
+    def kernel(points, attractors, point, robot, nbr, dist, normal, poses, vel, buffer,
                r_sen, d_hat, v_push, n_robots, modulation, repulsion, distance, c_n, c_e, beta,
                no_tail_effect, cutoff, radial_basis, neighbor_velocity, combine, repulsion_from,
-               saturate_attraction, gamma_crit_near, gamma_crit_far,
-               emergency_gamma, emergency_code):  # pragma: no cover
+               gamma_crit_near, gamma_crit_far, emergency_gamma, emergency_code):  # pragma: no cover
         stamp  # noqa: B018 - a closure variable, so part of numba's cache key
-        return _kernel(points, attractors, f_max, point, robot, nbr, dist, normal, poses, vel,
+        return _kernel(points, attractors, point, robot, nbr, dist, normal, poses, vel,
                        buffer, r_sen, d_hat, v_push, n_robots, modulation, repulsion, distance,
                        c_n, c_e, beta, no_tail_effect, cutoff, radial_basis, neighbor_velocity,
-                       combine, repulsion_from, saturate_attraction, gamma_crit_near,
+                       combine, repulsion_from, gamma_crit_near,
                        gamma_crit_far, emergency_gamma, emergency_code)
 
     return kernel

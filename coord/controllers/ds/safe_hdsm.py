@@ -20,7 +20,7 @@ from typing import Literal
 
 from coord.controllers.base import register
 from coord.controllers.ds.base import DSController
-from coord.controllers.ds.dsm import DSMConfig
+from coord.controllers.ds.dsm import RETIRED, DSMConfig
 from coord.controllers.ds.kernel import Switches
 
 
@@ -42,6 +42,6 @@ class SafeHDSMConfig(DSMConfig):
                                                     gamma_crit_far=self.gamma_crit_far)
 
 
-@register("safe_hdsm", SafeHDSMConfig)
+@register("safe_hdsm", SafeHDSMConfig, retired=RETIRED)
 class SafeHDSM(DSController):
     """DSM with a safety reflex against approaching neighbours."""
