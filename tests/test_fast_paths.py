@@ -10,14 +10,14 @@ import solvers
 from coord.controllers import make_controller
 from coord.controllers.qp.constraints.barrier import nearest
 from coord.controllers.qp.constraints.robots import nearest_pairs
-from coord.diagnostics.bench import SCENARIOS
+from coord.diagnostics.shipped import scenario_file
 from coord.sim import scenarios
 from coord.sim.proximity import point_pairs, sense
 from solvers.stack import Stack
 
 
 def _world(name: str, overrides: dict, seed: int = 3):
-    sc = scenarios.load(SCENARIOS / name, overrides)
+    sc = scenarios.load(scenario_file(name), overrides)
     world = scenarios.build(sc, np.random.default_rng(seed))
     world.dt = sc.dt
     return sc, world

@@ -118,3 +118,23 @@ def test_the_import_graph_is_read_correctly():
 
 def test_results_holds_no_code():
     assert sorted((ROOT / "results").rglob("*.py")) == []
+
+
+def test_the_diagnostics_find_the_shipped_scenarios_in_a_checkout_or_an_install(tmp_path):
+    """A wheel puts the scenario files under the environment's share/coord/scenarios
+    (pyproject data-files); the checkout's come first; neither: one clear error."""
+    from coord.diagnostics.shipped import scenario_file
+    from coord.errors import CoordError
+
+    assert scenario_file("antipodal.toml") == ROOT / "scenarios" / "antipodal.toml"
+    installed = tmp_path / "share" / "coord" / "scenarios"
+    installed.mkdir(parents=True)
+    (installed / "antipodal.toml").write_text("x")
+    assert scenario_file("antipodal.toml", places=(tmp_path / "none", installed)) == \
+        installed / "antipodal.toml"
+    with pytest.raises(CoordError, match="shipped scenario"):
+        scenario_file("antipodal.toml", places=(tmp_path / "none",))
+    import tomllib
+
+    files = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    assert files["data-files"] == {"share/coord/scenarios": ["scenarios/*.toml"]}

@@ -10,7 +10,7 @@ import solvers
 from coord import cli
 from coord.controllers import make_controller
 from coord.diagnostics import bench
-from coord.diagnostics.bench import SCENARIOS
+from coord.diagnostics.shipped import scenario_file
 from coord.errors import CoordError
 from coord.sim import scenarios
 from solvers.clarabel_ import clarabel_settings
@@ -19,7 +19,7 @@ from solvers.transform import restore_many
 
 
 def _lattice(n: int = 50, grid: int = 8, seed: int = 3):
-    sc = scenarios.load(SCENARIOS / "dense_hexagons.toml",
+    sc = scenarios.load(scenario_file("dense_hexagons.toml"),
                         {"radius": 0.4, "n_robots": n, "grid": grid})
     world = scenarios.build(sc, np.random.default_rng(seed))
     world.dt = sc.dt
@@ -153,7 +153,7 @@ def test_stack_refuses_cone_bounds_of_the_wrong_shape(bounds, match):
 def test_a_robot_whose_solve_fails_stops_and_is_counted(cone):
     """VPFM-QP's fallback: the failed robot is commanded to rest with slack 0 and counted;
     the others get the commands of the unbroken step."""
-    sc = scenarios.load(SCENARIOS / "antipodal.toml", {"radius": 0.9})
+    sc = scenarios.load(scenario_file("antipodal.toml"), {"radius": 0.9})
     world = scenarios.build(sc, np.random.default_rng(0))
     world.dt = sc.dt
     ctrl = make_controller("vpfm_qp", {"cone": cone})

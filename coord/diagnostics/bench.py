@@ -10,18 +10,17 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from coord.controllers import make_controller
 from coord.controllers.base import release
+from coord.diagnostics.shipped import scenario_file
 from coord.errors import CoordError
 from coord.sim import scenarios
 from coord.sim.collision import CollisionWorld
 
-SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 # The paper's public code (GitHub Mikasatlx/VPFM-BioRob-EPFL) timed on this project's 2-core
 # machine, one run at a time: seconds per iteration, summed over all robots (its cost is
 # centralized), most of it rebuilding shapely polygons for the point distances.
@@ -50,7 +49,7 @@ CASES = (
 def time_case(case: Case, method: str = "vpfm", steps: int = 300, seed: int = 0,
               overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """Seconds per controller call over `steps` closed-loop steps (after one warm-up call)."""
-    sc = scenarios.load(SCENARIOS / case.scenario, case.overrides)
+    sc = scenarios.load(scenario_file(case.scenario), case.overrides)
     rng = np.random.default_rng(seed)
     world = scenarios.build(sc, rng)
     ctrl = make_controller(method, overrides)

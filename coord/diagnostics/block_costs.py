@@ -18,7 +18,8 @@ import numpy as np
 from coord.controllers import make_controller
 from coord.controllers.qp import constraints
 from coord.controllers.qp.vpfm_qp import DEFAULT_CONSTRAINTS
-from coord.diagnostics.bench import SCENARIOS, Case
+from coord.diagnostics.bench import Case
+from coord.diagnostics.shipped import scenario_file
 from coord.sim import scenarios
 
 LIMITS = {"accel_max": 10.0, "alpha_max": 10.0}
@@ -41,7 +42,7 @@ def variants() -> dict[str, tuple[str, dict[str, Any]]]:
 
 def block_costs(case: Case, steps: int = 100, seed: int = 0) -> list[dict[str, Any]]:
     """One row per variant: median and p95 seconds per iteration, and the block's cost."""
-    sc = scenarios.load(SCENARIOS / case.scenario, {**case.overrides, **LIMITS})
+    sc = scenarios.load(scenario_file(case.scenario), {**case.overrides, **LIMITS})
     rng = np.random.default_rng(seed)
     world = scenarios.build(sc, rng)
     world.dt = sc.dt

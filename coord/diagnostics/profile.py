@@ -15,7 +15,6 @@ robots; OSQP's batch is a loop of single solves, so it has no batch rows).
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -23,9 +22,9 @@ import numpy as np
 import solvers
 from coord.controllers import make_controller
 from coord.controllers.qp.vpfm_qp import CONE_BACKENDS
+from coord.diagnostics.shipped import scenario_file
 from coord.sim import scenarios
 
-SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "dense_hexagons.toml"
 DIRECT = ("osqp", "clarabel")
 BLOCK_BATCH = ("clarabel",)  # back-ends whose solve_batch is one block-diagonal problem
 EXTRA = (("realtime", "single"), ("default", "batch"), ("realtime", "batch"))
@@ -36,7 +35,7 @@ def record_steps(steps: int = 40, seed: int = 0, radius: float = 0.4,
     """The VPFM-QP problems of `steps` closed-loop steps (Clarabel driving the episode) in
     both forms, "cone" and "kgon" (as the controller builds them for a back-end without
     cones): per step, the robots' QPs and their variable map T (x = T x', None: identity)."""
-    sc = scenarios.load(SCENARIO, {"radius": radius})
+    sc = scenarios.load(scenario_file("dense_hexagons.toml"), {"radius": radius})
     rng = np.random.default_rng(seed)
     world = scenarios.build(sc, rng)
     ctrl = make_controller("vpfm_qp", {"solver": "clarabel", **(opts or {})})

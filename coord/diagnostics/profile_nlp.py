@@ -13,16 +13,15 @@ the problems both solved.
 from __future__ import annotations
 
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from coord.controllers import make_controller
 from coord.controllers.base import release
+from coord.diagnostics.shipped import scenario_file
 from coord.sim import scenarios
 
-SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "antipodal.toml"
 DENSE_SLOTS = 3
 REFERENCE = {"ipopt.tol": 1e-8, "ipopt.acceptable_iter": 0, "ipopt.max_iter": 1000}
 # (row name, nlp_solver, solver_options)
@@ -42,7 +41,7 @@ def record(steps: int = 60, stride: int = 6, seed: int = 0, radius: float = 0.9,
            opts: dict[str, Any] | None = None) -> tuple[Any, list[dict[str, Any]]]:
     """The seeded episode's world (at its start) and its recorded NLPs: per problem the robot,
     the step, the phase and the solver arguments."""
-    sc = scenarios.load(SCENARIO, {"radius": radius})
+    sc = scenarios.load(scenario_file("antipodal.toml"), {"radius": radius})
     rng = np.random.default_rng(seed)
     world = scenarios.build(sc, rng)
     ctrl = make_controller("cbf_mpc", opts or {})
