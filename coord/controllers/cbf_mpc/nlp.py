@@ -1,8 +1,9 @@
 """The NLP of one CBF-MPC robot: its config, formulation, one-time build and IPOPT call.
 
-Thirugnanam, Zeng, Sreenath, "Duality-based convex optimization for real-time obstacle
-avoidance between polytopes with control barrier functions", ICRA 2022 (arXiv 2109.12313),
-adapted to decentralized omni-directional polygon robots: every robot solves its own NLP.
+Thirugnanam, Zeng, Sreenath, "Safety-critical control and planning for obstacle avoidance
+between polytopes with control barrier functions", ICRA 2022 (arXiv 2109.12313; the VPFM
+paper's [14]), adapted to decentralized omni-directional polygon robots: every robot solves
+its own NLP.
 
 Robot i, horizon N, barrier steps k = 1..N_c, inputs u_k = (vx, vy, omega)_k world frame:
 
