@@ -13,6 +13,7 @@ keys, which win over the scenario's own values; controller keys win over the pre
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -66,7 +67,6 @@ def run_episode(scenario: Any, method: str, seed: int = 0, *, keep_trajectory: b
     """One seeded episode of `method`: `keys` are its controller keys (and scenario keys,
     applied over `scenario`); `plugins` are imported first. `ep.record` is the record `coord
     run --json` prints."""
-    from coord.experiments.provenance import platform_info
     from coord.experiments.run import run_episode as run
 
     plugin_modules.load(list(plugins), Path.cwd(), file=source)
@@ -75,9 +75,7 @@ def run_episode(scenario: Any, method: str, seed: int = 0, *, keep_trajectory: b
     cfg = controllers.make_controller(method, ctrl, source=source).cfg  # validated first
     for key, problem in getattr(cfg, "check_scenario", lambda sc: ())(scenario):
         raise CoordError(problem, field=f"{source}: {key}")
-    episode = run(scenario, method, seed, ctrl, keep_trajectory=keep_trajectory)
-    episode.record["platform"] = platform_info()
-    return episode
+    return run(scenario, method, seed, ctrl, keep_trajectory=keep_trajectory)
 
 
 def sweep(experiment: str | Path | Experiment, db: str | Path = DEFAULT_DB, *, jobs: int = 1,
@@ -125,8 +123,6 @@ def results(db: str | Path = DEFAULT_DB) -> pandas.DataFrame:
 def _cell(value: Any) -> Any:
     """A parameter value as one cell (lists and tables as their canonical JSON)."""
     if isinstance(value, (list, dict)):
-        import json
-
         return json.dumps(value, sort_keys=True)
     return value
 

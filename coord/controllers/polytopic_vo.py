@@ -152,13 +152,13 @@ def _time(E, P, j, wx, wy, H):  # pragma: no cover
         if P[j, 6] * wy - P[j, 7] * wx < 0.0 or wx * P[j, 5] - wy * P[j, 4] < 0.0:
             return np.inf, False  # outside the cone
         reach2 = (wx * wx + wy * wy) * H * H  # not near MD by H; or in the cone and beyond it
-        if np.inf > H and (reach2 < P[j, 9] ** 2 or reach2 >= P[j, 10] ** 2):
+        if H < np.inf and (reach2 < P[j, 9] ** 2 or reach2 >= P[j, 10] ** 2):
             return (np.inf, False) if reach2 < P[j, 9] ** 2 else (0.0, True)
         t = _entry(E, j, n, P[j, 8], wx, wy)
         return t, t <= H
     if wx * P[j, 2] + wy * P[j, 3] <= 1e-12:  # within the margin and not approaching
         return np.inf, False
-    return (0.0 if state == 2 or np.inf > H else _entry(E, j, n, 0.0, wx, wy)), True
+    return (0.0 if state == 2 or H < np.inf else _entry(E, j, n, 0.0, wx, wy)), True
 
 
 @numba.njit(cache=True)

@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from coord.controllers import make_controller
+from coord.experiments.provenance import platform_info
 from coord.sim import scenarios
 from coord.sim.loop import Episode, simulate
 from coord.sim.protocol import release
@@ -26,5 +27,6 @@ def run_episode(scenario: scenarios.Scenario, method: str, seed: int,
                            keep_trajectory=keep_trajectory)
     finally:
         release(controller)
-    episode.record.update(method=method, seed=int(seed), n_robots=world.n)
+    episode.record.update(method=method, seed=int(seed), n_robots=world.n,
+                          platform=platform_info())  # what its numbers depend on
     return episode

@@ -35,8 +35,8 @@ class CodeOutput:
     # (no control point in a neighbour's repulsion range, or receiving a safety push) stopped
     stop_tolerance: float | None = None  # code: 0.03 (m and rad): "converged" for the stop;
     # None: the scenario's tolerances (the metric's)
-    fusion_weights: Literal["paper", "public_code"] = "paper"  # (14); code: w_j = r_sen / (Gamma -
-    # 1) - 1, zero from Gamma = r_sen + 1 on (all zero: uniform), so far points drop out
+    fusion_weights: Literal["paper", "public_code"] = "paper"  # (14); the code's: w_j = r_sen /
+    # (Gamma - 1) - 1, zero from Gamma = r_sen + 1 on (all zero: uniform), far points drop out
 
     def output_problems(self):
         if self.stop_tolerance is not None and not self.stop_tolerance > 0:

@@ -39,10 +39,10 @@ class DSMConfig(CodeModulation, CodeOutput):
     emergency_gamma: float | None = None  # code: 1.01 (about the buffer's edge); None: off.
     # The public code's (GitHub Mikasatlx/VPFM-BioRob-EPFL, its LASA library's "repulsive
     # obstacle") emergency push on a control point with Gamma below this, in the form below
-    emergency_push: Literal["public_code", "v_max"] = "v_max"  # "public_code": the code's form, the modulated
-    # velocity of each such neighbour replaced by a radial push of 5 ((g_e / Gamma)^5 - g_e)
-    # away from its reference point (0.18 m/s on the buffer), before the neighbours are
-    # combined; "v_max": a stronger reading, the approach toward the nearest such neighbour
+    emergency_push: Literal["public_code", "v_max"] = "v_max"  # "public_code": the code's
+    # form, the modulated velocity of each such neighbour replaced by a radial push of
+    # 5 ((g_e / Gamma)^5 - g_e) away from its reference point (0.18 m/s on the buffer), before
+    # the neighbours are combined; "v_max": a stronger reading, the approach toward the nearest such neighbour
     # removed and v_max along its normal added after the combination
 
     def check(self):
@@ -59,13 +59,14 @@ class DSMConfig(CodeModulation, CodeOutput):
             yield "emergency_push", "'public_code' needs combine = 'linear' or 'angle'"
         if (code_push and self.modulation_cutoff is not None
                 and self.emergency_gamma > self.modulation_cutoff):
-            yield "emergency_push", ("'public_code' pushes only where a row modulates: emergency_gamma "
-                                     "must not exceed modulation_cutoff")
+            yield "emergency_push", ("'public_code' pushes only where a row modulates: "
+                                     "emergency_gamma must not exceed modulation_cutoff")
         pairwise = (self.no_tail_effect or self.radial_basis
                     or self.neighbor_velocity in ("public_code", "approaching_normal"))
         if self.combine == "product" and pairwise:
             yield "combine", ("no_tail_effect, radial_basis and neighbor_velocity = "
-                              "'approaching_normal' or 'public_code' need combine = 'linear' or 'angle'")
+                              "'approaching_normal' or 'public_code' need combine = 'linear' "
+                              "or 'angle'")
 
     def switches(self, repulsion: str = "none") -> Switches:
         return Switches(repulsion=REPULSION[repulsion], distance=DISTANCE[self.distance],
@@ -76,7 +77,8 @@ class DSMConfig(CodeModulation, CodeOutput):
                         emergency_code=self.emergency_push == "public_code")
 
 
-RETIRED = {"saturate_attraction": "removed: the attraction (1) is not clipped before the modulation"}
+RETIRED = {"saturate_attraction": "removed: the attraction (1) is not clipped before the "
+                                  "modulation"}
 
 
 @register("dsm", DSMConfig, retired=RETIRED)

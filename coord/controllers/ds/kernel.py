@@ -46,7 +46,7 @@ COMBINE = {"linear": COMBINE_LINEAR, "angle": COMBINE_ANGLE, "product": COMBINE_
 FROM_LARGEST, FROM_NEAREST = 0, 1
 REPULSION_FROM = {"largest": FROM_LARGEST, "nearest": FROM_NEAREST}
 # what part of the neighbour's point velocity enters (2); "none" treats neighbours as static;
-# "public_code": the public code's one velocity per point shared by all neighbours (`_code_velocity`)
+# "public_code": the code's one velocity per point shared by all neighbours (`_code_velocity`)
 NBR_FULL, NBR_APPROACHING_NORMAL, NBR_NONE, NBR_CODE = 0, 1, 2, 3
 NEIGHBOR_VELOCITY = {"full": NBR_FULL, "approaching_normal": NBR_APPROACHING_NORMAL,
                      "none": NBR_NONE, "public_code": NBR_CODE}
@@ -103,7 +103,8 @@ def point_velocities(world: World, prox: Proximity, attractors: np.ndarray,
 def _kernel(points, attractors, point, robot, nbr, dist, normal, poses, vel, buffer, r_sen,
             d_hat, v_push, n_robots, modulation, repulsion, distance, c_n, c_e, beta,
             no_tail_effect, cutoff, radial_basis, neighbor_velocity, combine, repulsion_from,
-            gamma_crit_near, gamma_crit_far, emergency_gamma, emergency_code):  # pragma: no cover
+            gamma_crit_near, gamma_crit_far, emergency_gamma,
+            emergency_code):  # pragma: no cover
     n_pts = points.shape[0]
     f = np.empty((n_pts, 2))
     for p in range(n_pts):
@@ -317,7 +318,8 @@ def _stamped_entry(stamp: str):
     def kernel(points, attractors, point, robot, nbr, dist, normal, poses, vel, buffer,
                r_sen, d_hat, v_push, n_robots, modulation, repulsion, distance, c_n, c_e, beta,
                no_tail_effect, cutoff, radial_basis, neighbor_velocity, combine, repulsion_from,
-               gamma_crit_near, gamma_crit_far, emergency_gamma, emergency_code):  # pragma: no cover
+               gamma_crit_near, gamma_crit_far, emergency_gamma,
+               emergency_code):  # pragma: no cover
         stamp  # noqa: B018 - a closure variable, so part of numba's cache key
         return _kernel(points, attractors, point, robot, nbr, dist, normal, poses, vel,
                        buffer, r_sen, d_hat, v_push, n_robots, modulation, repulsion, distance,

@@ -37,7 +37,8 @@ class SafeHDSMConfig(DSMConfig):
             yield "gamma_crit_near", "need 1 < gamma_crit_near <= gamma_crit_far"
 
     def switches(self, repulsion: str = "safety") -> Switches:
-        repulsion = "code_safety" if self.safety == "public_code" else repulsion  # the chosen module
+        if self.safety == "public_code":  # the chosen module
+            repulsion = "code_safety"
         return super().switches(repulsion)._replace(gamma_crit_near=self.gamma_crit_near,
                                                     gamma_crit_far=self.gamma_crit_far)
 

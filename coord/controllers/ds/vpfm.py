@@ -34,7 +34,7 @@ class VPFMConfig(CodeModulation, CodeOutput):
     repulsion: bool = True  # eq. (10)-(13); False leaves the modulated attraction only
     # --- departures of the paper's public code (GitHub Mikasatlx/VPFM-BioRob-EPFL) from the
     # paper, each off by default ---
-    # code ("public_code"): one neighbour velocity per point, weighted over the modulating neighbours,
+    # "public_code": one neighbour velocity per point, weighted over the modulating neighbours,
     # 1.3 e^-(Gamma-1) x the approaching normal part of the linear velocity plus e^-(Gamma-1) x
     # the rotational part; "approaching_normal": each neighbour's point velocity's normal part
     neighbor_velocity: Literal["full", "approaching_normal", "public_code"] = "full"

@@ -71,7 +71,6 @@ def run_task(task: Task, timeout: float | None) -> dict[str, Any]:
     from coord import config
     from coord.controllers import base as controllers
     from coord.experiments import plugins
-    from coord.experiments.provenance import platform_info
     from coord.experiments.run import run_episode
 
     state = {"fired": False}
@@ -83,9 +82,7 @@ def run_task(task: Task, timeout: float | None) -> dict[str, Any]:
             if built != task.config:  # e.g. a cluster node with another coord version
                 return failure(FAILED, "the controller config resolves differently in this "
                                f"worker: {built} != {task.config}")
-            record = run_episode(task.scenario, task.method, task.seed,
-                                 task.method_params).record
-            return {**record, "platform": platform_info()}
+            return run_episode(task.scenario, task.method, task.seed, task.method_params).record
     except Exception as exc:  # noqa: BLE001 - one broken episode must not end the sweep
         if state["fired"] or isinstance(exc, EpisodeTimeout):
             return failure(TIMEOUT, f"episode exceeded the timeout of {timeout:g} s")
