@@ -115,3 +115,17 @@ def test_each_doc_keeps_to_its_reader():
     assert len((ROOT / "results" / "README.md").read_bytes()) <= 12_500
     solvers_text = (ROOT / "solvers" / "README.md").read_text(encoding="utf-8")
     assert "## The QPs of VPFM-QP" not in solvers_text and "CBF-MPC" not in solvers_text
+
+
+def _slug(heading: str) -> str:
+    """GitHub's anchor of a Markdown heading."""
+    text = re.sub(r"[^\w\- ]", "", heading.strip().lower())
+    return text.replace(" ", "-")
+
+
+def test_the_docs_anchors_name_headings_of_their_targets():
+    for doc in (README, ROOT / "results" / "README.md", ROOT / "scenarios" / "paper" / "README.md"):
+        for target, anchor in re.findall(r"\]\(([^)#\s]*\.md)#([^)]+)\)", doc.read_text()):
+            text = (doc.parent / target).read_text(encoding="utf-8")
+            slugs = {_slug(h) for h in re.findall(r"^#+ (.+)$", text, re.MULTILINE)}
+            assert anchor in slugs, f"{doc.name}: {target}#{anchor}"
