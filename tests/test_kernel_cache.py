@@ -56,5 +56,8 @@ def test_the_key_covers_the_kernel_and_the_equations_it_inlines():
     from coord.controllers.ds.cache_key import inlined_sources, sources_stamp
 
     files = inlined_sources(kernel.__name__)
-    assert [Path(f).name for f in files] == ["fields.py", "kernel.py"]
+    assert [Path(f).name for f in files] == ["combinations.py", "fields.py", "kernel.py"]
     assert len(sources_stamp(files)) == 64 and sources_stamp(files) != sources_stamp(files[:1])
+    # the switches' values are compiled in as constants: their file is stamped as well
+    assert [Path(f).name for f in kernel.STAMPED_SOURCES] == [
+        "combinations.py", "fields.py", "kernel.py", "switches.py"]

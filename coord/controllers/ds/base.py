@@ -14,7 +14,8 @@ import numpy as np
 
 from coord.controllers.base import Command
 from coord.controllers.ds.fields import rigid_body_wls
-from coord.controllers.ds.kernel import Switches, point_velocities
+from coord.controllers.ds.kernel import point_velocities
+from coord.controllers.ds.switches import Switches
 from coord.sim.proximity import sense
 from coord.sim.world import World, limit_acceleration, limit_speed
 

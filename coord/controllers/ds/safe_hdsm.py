@@ -21,7 +21,7 @@ from typing import Literal
 from coord.controllers.base import register
 from coord.controllers.ds.base import DSController
 from coord.controllers.ds.dsm import RETIRED, DSMConfig
-from coord.controllers.ds.kernel import Switches
+from coord.controllers.ds.switches import Switches
 
 
 @dataclass(frozen=True)

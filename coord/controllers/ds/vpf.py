@@ -12,7 +12,7 @@ from typing import Literal
 
 from coord.controllers.base import register
 from coord.controllers.ds.base import CodeOutput, DSController
-from coord.controllers.ds.kernel import REPULSION_FROM, Switches
+from coord.controllers.ds.switches import REPULSION_FROM, Switches
 
 
 @dataclass(frozen=True)

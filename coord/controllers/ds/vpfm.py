@@ -14,7 +14,7 @@ from typing import Literal
 
 from coord.controllers.base import register
 from coord.controllers.ds.base import CodeModulation, CodeOutput, DSController
-from coord.controllers.ds.kernel import (
+from coord.controllers.ds.switches import (
     COMBINE,
     NEIGHBOR_VELOCITY,
     REPULSION,
