@@ -130,3 +130,21 @@ def test_rows_from_a_modified_or_unknown_tree_are_flagged_per_table():
     assert groups[0]["n_dirty"] == 2
     assert "**2 rows from a modified or unknown tree**" in header({"table1": groups})
     assert "modified" not in header({"table1": tables.group_records(rows[:1])})
+
+
+def test_variants_get_their_own_figures_beside_the_papers_configuration(tmp_path):
+    db, out = tmp_path / "r.db", tmp_path / "out"
+    _fill(db)
+    assert cli.main(["report", "--db", str(db), "--out", str(out)]) == 0
+    groups = tables.group_records(ResultStore(db, create=False).records(table="table1"))
+    sets = figures.figure_sets(groups, "radius_m")
+    main = {(g["method"], figures.config_tag(g["params"], "radius_m")) for g in sets[""]}
+    assert main == {("vpfm", "paper eqs"), ("vpf", "paper eqs")}  # the accel variant is out
+    variants = {(g["method"], figures.config_tag(g["params"], "radius_m"))
+                for g in sets[figures.VARIANTS]}
+    assert variants == {("vpfm", "paper eqs"), ("vpfm", "accel 10")}  # beside its reference
+    for name in figures.FIGURES:
+        assert (out / "figures" / f"table1_{name}_variants.png").stat().st_size > 5000
+        assert not (out / "figures" / f"table3_{name}_variants.png").exists()  # none there
+    text = (out / "README.md").read_text()
+    assert "![table1 outcomes (variants)](figures/table1_outcomes_variants.png)" in text

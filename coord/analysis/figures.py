@@ -7,6 +7,9 @@
   converged runs, and the distance ratio on the runs that all compared configurations
   converged on (same episode seeds), the paper's mean +- std beside them;
 - ``tpi``: controller time per iteration on a log axis beside the paper's.
+
+Each is drawn twice where a table holds variants: the paper's configuration of every method,
+then the variants beside it (`figure_sets`).
 """
 
 from __future__ import annotations
@@ -311,14 +314,34 @@ def tpi_figure(groups: list[dict[str, Any]], table: dict[str, Any], path: Path) 
 
 
 FIGURES = {"outcomes": outcomes_figure, "spread": spread_figure, "tpi": tpi_figure}
+VARIANTS = "_variants"  # the file suffix of the figures of the variant configurations
+
+
+def figure_sets(groups: list[dict[str, Any]], key: str | None) -> dict[str, list[dict]]:
+    """The groups of each figure file, by file suffix: ``""`` the paper's configuration of
+    every method (all configurations of a method run only in variants), ``VARIANTS`` every
+    configuration of the methods also run in variants (the figures draw their paper
+    configuration first), so the main figures stay readable however many variants a table
+    holds."""
+    paper = {g["method"] for g in groups if config_tag(g["params"], key) == "paper eqs"}
+    varied = {g["method"] for g in groups if g["method"] in paper
+              and config_tag(g["params"], key) != "paper eqs"}
+    main = [g for g in groups if g["method"] not in paper
+            or config_tag(g["params"], key) == "paper eqs"]
+    sets = {"": main, VARIANTS: [g for g in groups if g["method"] in varied]}
+    return {suffix: gs for suffix, gs in sets.items() if gs}
 
 
 def write_figures(table_id: str, groups: list[dict[str, Any]], table: dict[str, Any],
                   directory: str | Path) -> list[Path]:
-    """Write ``DIR/<table_id>_<figure>.png`` for every figure; returns the paths."""
+    """Write ``DIR/<table_id>_<figure>.png`` for every figure, and
+    ``DIR/<table_id>_<figure>_variants.png`` where a method ran in variants; returns the
+    paths."""
     paths = []
-    for name, draw in FIGURES.items():
-        path = config.output_file(directory, f"{table_id}_{name}", ".png", field="table")
-        draw(groups, table, path)
-        paths.append(path)
+    for suffix, gs in figure_sets(groups, table.get("key")).items():
+        for name, draw in FIGURES.items():
+            path = config.output_file(directory, f"{table_id}_{name}{suffix}", ".png",
+                                      field="table")
+            draw(gs, table, path)
+            paths.append(path)
     return paths

@@ -72,8 +72,11 @@ def section(groups_by_table: dict[str, list[dict[str, Any]]], paper: dict[str, A
         title = paper.get(tid, {}).get("title", tid)
         parts += [f"#### {tid}: {title}", "",
                   f"Table: [{tid}.md]({tid}.md), [{tid}.csv]({tid}.csv).", ""]
-        for name in figures.FIGURES:
-            parts += [f"![{tid} {name}]({figure_dir}/{tid}_{name}.png)", ""]
+        key = paper.get(tid, {}).get("key")
+        for suffix in figures.figure_sets(groups_by_table[tid], key):
+            for name in figures.FIGURES:
+                alt = f"{tid} {name}" + (" (variants)" if suffix else "")
+                parts += [f"![{alt}]({figure_dir}/{tid}_{name}{suffix}.png)", ""]
     parts.append(END)
     return "\n".join(parts)
 
