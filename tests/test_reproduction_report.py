@@ -147,4 +147,5 @@ def test_variants_get_their_own_figures_beside_the_papers_configuration(tmp_path
         assert (out / "figures" / f"table1_{name}_variants.png").stat().st_size > 5000
         assert not (out / "figures" / f"table3_{name}_variants.png").exists()  # none there
     text = (out / "README.md").read_text()
-    assert "![table1 outcomes (variants)](figures/table1_outcomes_variants.png)" in text
+    assert "[outcomes](figures/table1_outcomes_variants.png)" in text
+    assert "table3_outcomes_variants" not in text

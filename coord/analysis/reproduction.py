@@ -19,21 +19,22 @@ END = "<!-- coord report: end -->"
 TOLERANCE_KEYS = ("tol_pos", "tol_ang")
 
 
-def _seeds_line(groups: list[dict[str, Any]]) -> str:
+def _seeds(groups: list[dict[str, Any]]) -> tuple[int, str]:
+    """The number of distinct episode seeds, and whether the configurations share them."""
     seeds = [tuple(sorted(r.get("seed") for r in g["records"])) for g in groups]
-    distinct = {s for g in seeds for s in g}
     by_size: dict[int, set[tuple]] = {}
     for s in seeds:
         by_size.setdefault(len(s), set()).add(s)
     paired = all(len(v) == 1 for v in by_size.values())
-    return (f"{len(distinct)} distinct episode seeds; configurations with the same number of runs"
-            f" {'share' if paired else 'do not all share'} them (paired comparison)")
+    return (len({s for g in seeds for s in g}),
+            f"configurations with the same number of runs {'share' if paired else 'do not all share'}"
+            " their seeds (paired comparison)")
 
 
 def _tolerance_line(groups: list[dict[str, Any]]) -> str:
     over = sorted({f"{k}={g['params'][k]}" for g in groups for k in TOLERANCE_KEYS
                    if k in g["params"]})
-    base = "the scenario files' tol_pos / tol_ang (0.05 m / 0.05 rad)"
+    base = "tolerances: the scenario files' tol_pos / tol_ang (0.05 m / 0.05 rad)"
     return base + (f"; overridden in some rows: {', '.join(over)}" if over else "")
 
 
@@ -54,13 +55,27 @@ def header(groups_by_table: dict[str, list[dict[str, Any]]], date: str | None = 
     lines = [f"- generated {today} by `coord report` at git `{git_revision() or '-'}` ({now})",
              f"- CPU: {cpu_name()}",
              f"- the stored rows were run at git {rows_at} with {vtext or '-'}"]
+    per_table = {}
     for tid, gs in groups_by_table.items():
+        n_seeds, pairing = _seeds(gs)
+        per_table[tid] = (gs, n_seeds, [pairing, _tolerance_line(gs)])
+    notes = [t[2] for t in per_table.values()]
+    shared = [x for x in notes[0] if all(x in ns for ns in notes)] if notes else []
+    if shared:
+        lines.append(f"- in every table: {'; '.join(shared)}")
+    any_dirty = False
+    for tid, (gs, n_seeds, own) in per_table.items():
         n = sum(len(g["records"]) for g in gs)
         dirty = sum(g.get("n_dirty", 0) for g in gs)
-        flag = (f"; **{dirty} rows from a modified or unknown tree** (`git_rev` ends in"
-                " `+dirty` or is missing: no commit holds their code)" if dirty else "")
-        lines.append(f"- {tid}: {n} episodes in {len(gs)} configurations; {_seeds_line(gs)};"
-                     f" tolerances: {_tolerance_line(gs)}{flag}")
+        any_dirty = any_dirty or dirty > 0
+        parts = [f"{n} episodes in {len(gs)} configurations, {n_seeds} distinct episode seeds"]
+        parts += [x for x in own if x not in shared]
+        if dirty:
+            parts.append(f"**{dirty} rows from a modified or unknown tree**")
+        lines.append(f"- {tid}: {'; '.join(parts)}")
+    if any_dirty:
+        lines.append("- a modified or unknown tree: the row's `git_rev` ends in `+dirty` or is"
+                     " missing, so no commit holds its code")
     return "\n".join(lines)
 
 
@@ -72,11 +87,13 @@ def section(groups_by_table: dict[str, list[dict[str, Any]]], paper: dict[str, A
         title = paper.get(tid, {}).get("title", tid)
         parts += [f"#### {tid}: {title}", "",
                   f"Table: [{tid}.md]({tid}.md), [{tid}.csv]({tid}.csv).", ""]
-        key = paper.get(tid, {}).get("key")
-        for suffix in figures.figure_sets(groups_by_table[tid], key):
-            for name in figures.FIGURES:
-                alt = f"{tid} {name}" + (" (variants)" if suffix else "")
-                parts += [f"![{alt}]({figure_dir}/{tid}_{name}{suffix}.png)", ""]
+        for name in figures.FIGURES:
+            parts += [f"![{tid} {name}]({figure_dir}/{tid}_{name}.png)", ""]
+        if figures.VARIANTS in figures.figure_sets(groups_by_table[tid],
+                                                   paper.get(tid, {}).get("key")):
+            links = ", ".join(f"[{name}]({figure_dir}/{tid}_{name}{figures.VARIANTS}.png)"
+                              for name in figures.FIGURES)
+            parts += [f"The variants beside the paper's configuration: {links}.", ""]
     parts.append(END)
     return "\n".join(parts)
 
