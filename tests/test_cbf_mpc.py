@@ -83,7 +83,8 @@ def _square_and_block(as_wall: bool) -> World:
     the block is a wall, or a second robot whose target is its own pose."""
     sq, block = rectangle(0.4, 0.4), rectangle(0.6, 0.6)
     start, target, block_pose = [-2.0, 0.0, 0.0], [2.0, 0.1, 0.5], [0.0, 0.0, 0.3]
-    kw = {"buffer": np.full(2 - as_wall, 0.1), "sensing_radius": np.full(2 - as_wall, 2.0)}
+    kw = {"buffer": np.full(2 - as_wall, 0.1), "sensing_radius": np.full(2 - as_wall, 2.0),
+          "dt": 0.1}  # the control period the steps below use
     if as_wall:
         return World(polygons=[sq], poses=np.array([start]), targets=np.array([target]),
                      v_max=np.array([0.8]), omega_max=np.array([2.0]),
@@ -304,3 +305,17 @@ def test_soft_margin_is_exact_where_the_hard_rows_can_be_met(as_wall):
     np.testing.assert_allclose(firsts[1], firsts[0], atol=2e-3)
     # positions stay within 1 cm; orientations (tracked with the weak w_ang) drift further
     np.testing.assert_allclose(ends[1][:, :2], ends[0][:, :2], atol=1e-2)
+
+
+def test_the_euler_step_is_the_worlds_control_period():
+    world = _square_and_block(as_wall=True)
+    ctrl = make_controller("cbf_mpc", FAST)
+    ctrl.reset(world, np.random.default_rng(0))
+    world.dt = None
+    with pytest.raises(CoordError, match="world.dt"):
+        ctrl.command(world, 0.0)
+    world.dt = 0.05
+    ctrl.command(world, 0.0)
+    assert ctrl.dt == 0.05
+    with pytest.raises(CoordError, match="retired key: removed"):
+        make_controller("cbf_mpc", {"dt": 0.1})

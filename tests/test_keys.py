@@ -20,7 +20,7 @@ from coord.sim import scenarios
 ROOT = Path(__file__).resolve().parents[1]
 NEUTRAL = Path(__file__).resolve().parent / "data" / "neutral_values.json"
 FILES = ["table1", "table2", "table1_public_code", "table2_vpfm_qp", "table3",
-         "table1_vpfm_qp_safety"]
+         "table1_vpfm_qp_safety", "table1_cbf_mpc", "table2_cbf_mpc"]
 
 
 @pytest.fixture(scope="module")

@@ -41,6 +41,7 @@ from coord.controllers.cbf_mpc.dual import Piece, dual_distance
 from coord.controllers.cbf_mpc.nlp import CBFMPCConfig, cached_problem, rhs_terms
 from coord.controllers.cbf_mpc.pool import SolvePool, run_attempts, worker_count
 from coord.controllers.cbf_mpc.sensing import Sensing
+from coord.errors import CoordError
 from coord.sim.collision import convex_pieces
 from coord.sim.geometry import wrap_angle
 from coord.sim.world import World
@@ -55,7 +56,9 @@ def _pieces(vertices_list: list[np.ndarray]) -> list[Piece]:
     return [Piece.from_vertices(v) for v in vertices_list]
 
 
-@register("cbf_mpc", CBFMPCConfig, retired={"solver": "renamed nlp_solver"})
+@register("cbf_mpc", CBFMPCConfig, retired={
+    "solver": "renamed nlp_solver",
+    "dt": "removed: the Euler step is the simulation's control period (the scenario's dt)"})
 class CBFMPC(Sensing):
     """Decentralized duality-based CBF-MPC: one NLP per robot, solved in turn each step."""
 
@@ -108,7 +111,7 @@ class CBFMPC(Sensing):
         self.slot_owner = [[-1] * k_slots for _ in range(world.n)]
         self.warm: list[dict | None] = [None] * world.n
         self.u_prev = np.zeros((world.n, 3))
-        self.dt, self.t_prev = cfg.dt, None
+        self.dt = 0.0  # the Euler step: the simulation's control period, from world.dt
         self.solve_s: list[float] = []
         self.record_args: list | None = None  # a list: every NLP's arguments are appended
 
@@ -227,11 +230,10 @@ class CBFMPC(Sensing):
         return z[prob.u_idx[0]].copy(), call
 
     def command(self, world: World, t: float) -> Command:
-        if getattr(world, "dt", None):  # the simulation's control period
-            self.dt = float(world.dt)
-        elif self.t_prev is not None and t - self.t_prev > 1e-12:
-            self.dt = t - self.t_prev  # else revealed by the call times
-        self.t_prev = t
+        if not world.dt:
+            raise CoordError("cbf_mpc needs the control period world.dt (coord.sim.simulate"
+                             " sets it)", field="dt")
+        self.dt = float(world.dt)
         info = StepInfo()
         out = np.zeros((world.n, 3))
         cache: dict = {}

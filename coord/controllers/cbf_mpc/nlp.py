@@ -87,8 +87,6 @@ class CBFMPCConfig:
     w_dual: float = 1e-2  # regularization ||lam||^2 + ||mu||^2 (curvature for IPOPT; any
     # feasible dual pair still bounds the distance from below, so safety is unaffected)
     barrier: bool = True  # False: no barrier constraints (plain tracking MPC)
-    dt: float = 0.1  # Euler step [s] when the world does not carry the simulation's dt
-    # (World.dt) and until two calls reveal it
     nlp_solver: str = "ipopt"  # NLP back-end (`cbf_mpc.backends`): ipopt, fatrop, sqp
     solver_options: dict[str, Any] = field(default_factory=dict)  # native options merged over
     # the back-end's defaults (e.g. {"ipopt.max_iter": 50}, {"qpsol": "osqp"})
@@ -123,8 +121,6 @@ class CBFMPCConfig:
                 yield name, f"must be non-negative, got {getattr(self, name)}"
         if self.warm_max_iter < 1:
             yield "warm_max_iter", f"must be at least 1, got {self.warm_max_iter}"
-        if not self.dt > 0:
-            yield "dt", f"must be positive, got {self.dt}"
         why = backends.problem(self.nlp_solver)
         if why:
             yield "nlp_solver", why
