@@ -1,7 +1,7 @@
 """Collision and distance queries between posed polygon robots, static walls and a circular user.
 
 The one module that talks to python-fcl. All FCL objects are built once; `set_poses` only
-moves them (the objects a query needs are posed lazily, on first use after a move).
+records the poses: the objects a query needs are posed lazily, on first use after a move.
 
 Conventions
 - Distances are signed. Separated: the Euclidean distance, nearest points (world frame) on the
@@ -47,6 +47,7 @@ import fcl
 import numpy as np
 import shapely
 
+from coord.sim import clearance
 from coord.sim.geometry import Polygon, transform
 
 TOUCH_TOL = 1e-12  # a pair at most this far apart collides
@@ -165,8 +166,6 @@ class CollisionWorld:
         if wall_parts:
             self._walls.registerObjects([o for parts in self._wall_objs[True] for o in parts])
             self._walls.setup()
-        self._wall_rings = [w.exterior for w in self._wall_shapes]
-        shapely.prepare(self._wall_shapes + self._wall_rings)
         self._user_xy = None
         if user_radius is not None:
             self._user = self._object(fcl.Cylinder(user_radius + _USER_PAD, 2 * h), "user", 0)
@@ -179,13 +178,21 @@ class CollisionWorld:
         m = max(len(r.vertices) for r in robots)  # vertices padded by repeating the first
         body = np.array([np.vstack([r.vertices, np.repeat(r.vertices[:1], m - len(r.vertices), 0),
                                     c]) for r, c in zip(robots, centre)])  # last: the centre
-        self._body_x, self._body_y = body[..., 0], body[..., 1]
-        self._iu, self._ju = iu, ju = np.triu_indices(self.n, 1)
-        self._rho_sum = self._rho[iu] + self._rho[ju]
+        self._body_x, self._body_y = body[..., 0].copy(), body[..., 1].copy()
+        self._nv = np.array([len(r.vertices) for r in robots], np.int64)
+        ring = [np.asarray(w.exterior.coords)[:-1] for w in self._wall_shapes]
+        mw = max([len(v) for v in ring], default=1)
+        self._wall_xy = (np.array([np.pad(v[:, 0], (0, mw - len(v)), mode="edge") for v in ring]
+                                  ).reshape(len(ring), mw),
+                         np.array([np.pad(v[:, 1], (0, mw - len(v)), mode="edge") for v in ring]
+                                  ).reshape(len(ring), mw),
+                         np.array([len(v) for v in ring], np.int64))
+        iu, ju = np.triu_indices(self.n, 1)
         n_w, n_u = len(wall_parts), self.n if user_radius is not None else 0
-        self._slots = (np.concatenate([iu, np.repeat(np.arange(self.n), n_w), np.arange(n_u)]),
-                       np.concatenate([ju, np.tile(np.arange(n_w), self.n), np.zeros(n_u, int)]),
-                       np.repeat([0, 1, 2], [len(iu), self.n * n_w, n_u]))
+        self._slots = tuple(np.ascontiguousarray(v, np.int64) for v in (
+            np.concatenate([iu, np.repeat(np.arange(self.n), n_w), np.arange(n_u)]),
+            np.concatenate([ju, np.tile(np.arange(n_w), self.n), np.zeros(n_u, int)]),
+            np.repeat([0, 1, 2], [len(iu), self.n * n_w, n_u])))
         self._creq = fcl.CollisionRequest()
         self._mesh_req, self._epa_req = fcl.DistanceRequest(True), fcl.DistanceRequest(True, True)
         self._t = np.zeros(3)
@@ -203,12 +210,7 @@ class CollisionWorld:
         poses = np.array(poses, dtype=float)
         if poses.shape != (self.n, 3):
             raise ValueError(f"poses must have shape ({self.n}, 3), got {poses.shape}")
-        self._poses, self._posed, t = poses, set(), self._t
-        for obj, (x, y, phi) in zip(self._proxy, poses.tolist()):
-            obj.setQuatRotation(_quat(phi))
-            t[0], t[1] = x, y
-            obj.setTranslation(t)
-        self._robots.update()
+        self._poses, self._posed, self._proxies_posed = poses, set(), False
         if user_xy is not None and self.user_radius is not None:
             self._user_xy = np.array(user_xy, dtype=float).reshape(2)
             for obj in (self._user, *self._user_objs[False], *self._user_objs[True]):
@@ -250,7 +252,21 @@ class CollisionWorld:
         found.add(contact)
         return stop
 
+    def _pose_proxies(self) -> None:
+        """Move the broadphase proxies to the current poses (only the collide queries use
+        them, so `set_poses` leaves this to the first of those after a move)."""
+        if self._proxies_posed:
+            return
+        t = self._t
+        for obj, (x, y, phi) in zip(self._proxy, self._poses.tolist()):
+            obj.setQuatRotation(_quat(phi))
+            t[0], t[1] = x, y
+            obj.setTranslation(t)
+        self._robots.update()
+        self._proxies_posed = True
+
     def _collide(self, stop: bool) -> set[Contact]:
+        self._pose_proxies()
         found: set[Contact] = set()
         self._robots.collide((found, stop), self._on_collide)
         if self._wall_shapes and not (stop and found):
@@ -299,47 +315,25 @@ class CollisionWorld:
         return self._distance(i, "user", 0)
 
     def min_distance(self) -> float:
-        """Smallest signed distance over robot-robot, robot-wall and robot-user pairs.
-
-        Pairs are visited in order of a lower bound, and the search stops once the bound
-        reaches the best distance found. Bounds: the bounding-circle gap (for walls the circle
-        centre's signed distance to the wall minus the radius), for robot pairs that come into
-        question raised to the gap between their projections on the line through the centres.
-        inf if there is no pair.
-        """
-        p = self._poses
-        c, s = np.cos(p[:, 2:]), np.sin(p[:, 2:])
-        x = p[:, :1] + c * self._body_x - s * self._body_y  # (N, M + 1), last: circle centre
-        y = p[:, 1:2] + s * self._body_x + c * self._body_y
-        cx, cy, iu, ju = x[:, -1], y[:, -1], self._iu, self._ju
-        dx, dy = cx[ju] - cx[iu], cy[ju] - cy[iu]
-        norm = np.hypot(dx, dy)
-        bounds = [norm - self._rho_sum]
-        if self._wall_shapes:
-            xy = np.column_stack([cx, cy])
-            pts = shapely.points(xy)
-            sd = np.stack([np.where(shapely.contains_xy(w, xy), -1.0, 1.0)
-                           * shapely.distance(ring, pts)
-                           for w, ring in zip(self._wall_shapes, self._wall_rings)], 1)
-            bounds.append((sd - self._rho[:, None]).ravel())
-        if self._user_xy is not None:  # the user's slots come last
-            bounds.append(np.hypot(cx - self._user_xy[0], cy - self._user_xy[1])
-                          - self._rho - self.user_radius)
-        bound = np.concatenate(bounds)
-        if not len(bound):
-            return math.inf
+        """Smallest signed distance over robot-robot, robot-wall and robot-user pairs: FCL's,
+        over the pairs `clearance.candidates` cannot prove farther apart than the nearest.
+        inf if there is no pair."""
         a, b, kind = self._slots
-        k = int(np.argmin(bound))
-        best = self._distance(int(a[k]), _KINDS[kind[k]], int(b[k]))[0]
-        todo = np.flatnonzero(bound < best)
-        pair = todo[todo < len(iu)]
-        if len(pair):
-            i, j, n = iu[pair], ju[pair], norm[pair]
-            ux, uy = (np.stack([dx[pair], dy[pair]]) / np.where(n > 0, n, np.inf))[:, :, None]
-            gap = (x[j] * ux + y[j] * uy).min(1) - (x[i] * ux + y[i] * uy).max(1)
-            bound[pair] = np.maximum(bound[pair], np.where(n > 0, gap, -np.inf))
-        for k in todo[np.argsort(bound[todo])].tolist():
-            if bound[k] >= best:
-                break
-            best = min(best, self._distance(int(a[k]), _KINDS[kind[k]], int(b[k]))[0])
-        return best
+        if not len(a):
+            return math.inf
+        user = (np.empty(0) if self._user_xy is None
+                else np.array([*self._user_xy, self.user_radius]))
+        picked = clearance.candidates(self._poses, self._body_x, self._body_y, self._nv,
+                                      self._rho, a, b, kind, *self._wall_xy, user)
+        return min(self._distance(int(a[k]), _KINDS[kind[k]], int(b[k]))[0]
+                   for k in picked.tolist())
+
+    def min_user_distance(self) -> float:
+        """Smallest signed distance from any robot to the user: FCL's, over the robots
+        `clearance.user_candidates` cannot prove farther from it than the nearest."""
+        if self._user_xy is None:
+            raise ValueError("the user has no position (pass user_xy to set_poses)")
+        user = np.array([*self._user_xy, self.user_radius])
+        picked = clearance.user_candidates(self._poses, self._body_x, self._body_y, self._nv,
+                                           user)
+        return min(self._distance(i, "user", 0)[0] for i in picked.tolist())

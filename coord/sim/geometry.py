@@ -19,9 +19,26 @@ _TINY = 1e-12
 
 
 def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
-    """Wrap angles to (-pi, pi]."""
-    w = np.pi - np.mod(np.pi - np.asarray(a, dtype=float), 2.0 * np.pi)
-    return np.where(w <= -np.pi, w + 2.0 * np.pi, w)
+    """Wrap angles to (-pi, pi] (an array of a's shape; 0-d for a number)."""
+    arr = np.asarray(a, dtype=float)
+    return _wrap_many(arr.ravel()).reshape(arr.shape)
+
+
+@numba.njit(cache=True, nogil=True)
+def wrap(a: float) -> float:  # pragma: no cover
+    """One angle wrapped to (-pi, pi]: pi - ((pi - a) mod 2 pi), the mod taking the sign of
+    2 pi (Python's and numpy's float mod alike)."""
+    two_pi = 2.0 * np.pi
+    w = np.pi - (np.pi - a) % two_pi
+    return w + two_pi if w <= -np.pi else w
+
+
+@numba.njit(cache=True, nogil=True)
+def _wrap_many(a):  # pragma: no cover
+    out = np.empty_like(a)
+    for k in range(len(a)):
+        out[k] = wrap(a[k])
+    return out
 
 
 def rotation(phi: np.ndarray | float) -> np.ndarray:

@@ -56,7 +56,7 @@ def simulate(world: World, controller: Controller, dt: float, steps: int, *,
     targets = [world.targets.copy()] if keep_trajectory else None
     user_path = [np.array(user.position, float)] if keep_trajectory and user else None
     min_clear = collisions.min_distance()
-    user_clear = _user_clearance(collisions, world.n) if user else None
+    user_clear = collisions.min_user_distance() if user else None
     fallbacks = 0
     calls: list[dict[str, Any]] = list(getattr(controller, "warmup_calls", []))
     world.dt = dt
@@ -85,7 +85,7 @@ def simulate(world: World, controller: Controller, dt: float, steps: int, *,
         collisions.set_poses(world.poses, None if user is None else user.position)
         clearance = collisions.min_distance()  # <= TOUCH_TOL exactly when any_collision()
         if user is not None:
-            user_clear = min(user_clear, _user_clearance(collisions, world.n))
+            user_clear = min(user_clear, collisions.min_user_distance())
         if clearance <= TOUCH_TOL:
             outcome, min_clear = "collision", 0.0
             found = collisions.colliding_pairs()
@@ -117,11 +117,6 @@ def simulate(world: World, controller: Controller, dt: float, steps: int, *,
                    trajectory=None if traj is None else np.stack(traj),
                    targets=None if targets is None else np.stack(targets),
                    user=None if user_path is None else np.stack(user_path), contact=contact)
-
-
-def _user_clearance(collisions: CollisionWorld, n: int) -> float:
-    """Smallest signed distance from any robot to the user (FCL)."""
-    return min(collisions.user_distance(i)[0] for i in range(n))
 
 
 def _disturbances(procs: list, world: World, t: float

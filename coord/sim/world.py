@@ -2,19 +2,28 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
-from coord.sim.geometry import Polygon, PolygonSet, control_points, transform_many, wrap_angle
+from coord.sim.geometry import (
+    Polygon,
+    PolygonSet,
+    control_points,
+    transform_many,
+    wrap,
+    wrap_angle,
+)
+
+_NO_EXTERNAL, _NO_HOLD = np.zeros((0, 3)), np.zeros(0, np.bool_)
 
 
 def limit_speed(xi: np.ndarray, v_max: np.ndarray, omega_max: np.ndarray) -> np.ndarray:
     """(vx, vy, omega) rows with |(vx, vy)| scaled back to v_max and |omega| clipped."""
     out = np.array(xi, dtype=float)
-    speed = np.hypot(out[:, 0], out[:, 1])
-    out[:, :2] *= np.minimum(1.0, v_max / np.maximum(speed, 1e-300))[:, None]
-    out[:, 2] = np.clip(out[:, 2], -omega_max, omega_max)
+    _speed_rows(out, np.asarray(v_max, float), np.asarray(omega_max, float))
     return out
 
 
@@ -23,14 +32,69 @@ def limit_acceleration(xi: np.ndarray, previous: np.ndarray, dv_max: float,
     """(vx, vy, omega) rows moved from `previous` by at most |dv| <= dv_max (the change of the
     linear velocity scaled back) and |d omega| <= domega_max (clipped)."""
     out = np.array(xi, dtype=float)
-    dv = out[:, :2] - previous[:, :2]
-    norm = np.hypot(dv[:, 0], dv[:, 1])
-    fast = norm > dv_max  # rows within the limits are left bit for bit as they are
-    out[fast, :2] = previous[fast, :2] + dv[fast] * (dv_max / norm[fast])[:, None]
-    dw = out[:, 2] - previous[:, 2]
-    spin = np.abs(dw) > domega_max
-    out[spin, 2] = previous[spin, 2] + np.sign(dw[spin]) * domega_max
+    _accel_rows(out, np.asarray(previous, float), float(dv_max), float(domega_max))
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _speed_row(vx, vy, w, v_max, omega_max):  # pragma: no cover
+    scale = min(1.0, v_max / max(math.hypot(vx, vy), 1e-300))
+    return vx * scale, vy * scale, min(max(w, -omega_max), omega_max)
+
+
+@numba.njit(cache=True, nogil=True)
+def _accel_row(vx, vy, w, px, py, pw, dv_max, domega_max):  # pragma: no cover
+    dx, dy = vx - px, vy - py
+    norm = math.hypot(dx, dy)
+    if norm > dv_max:  # rows within the limits are left bit for bit as they are
+        f = dv_max / norm
+        vx, vy = px + dx * f, py + dy * f
+    dw = w - pw
+    if abs(dw) > domega_max:
+        w = pw + (1.0 if dw > 0.0 else -1.0) * domega_max
+    return vx, vy, w
+
+
+@numba.njit(cache=True, nogil=True)
+def _speed_rows(xi, v_max, omega_max):  # pragma: no cover
+    for i in range(xi.shape[0]):
+        xi[i, 0], xi[i, 1], xi[i, 2] = _speed_row(xi[i, 0], xi[i, 1], xi[i, 2], v_max[i],
+                                                  omega_max[i])
+
+
+@numba.njit(cache=True, nogil=True)
+def _accel_rows(xi, previous, dv_max, domega_max):  # pragma: no cover
+    for i in range(xi.shape[0]):
+        p = previous[i]
+        xi[i, 0], xi[i, 1], xi[i, 2] = _accel_row(xi[i, 0], xi[i, 1], xi[i, 2], p[0], p[1],
+                                                  p[2], dv_max, domega_max)
+
+
+@numba.njit(cache=True, nogil=True)
+def _integrate(command, velocities, poses, v_max, omega_max, dv_max, domega_max, external,
+               hold, dt):  # pragma: no cover
+    """`World.step` on all robots: the speed limits, then the acceleration limits, the
+    limits' relative change of the command, disturbances, the Euler step. New arrays."""
+    n = command.shape[0]
+    vel, new, excess, moved = np.empty((n, 3)), np.empty((n, 3)), np.empty(n), np.empty(n)
+    for i in range(n):
+        cx, cy, cw = command[i, 0], command[i, 1], command[i, 2]
+        vx, vy, w = _speed_row(cx, cy, cw, v_max[i], omega_max[i])
+        vx, vy, w = _accel_row(vx, vy, w, velocities[i, 0], velocities[i, 1],
+                               velocities[i, 2], dv_max, domega_max)
+        ex, ey, ew = vx - cx, vy - cy, w - cw
+        # how much the limits changed the command, relative to its size
+        excess[i] = (math.sqrt((ex * ex + ey * ey) + ew * ew)
+                     / max(math.sqrt((cx * cx + cy * cy) + cw * cw), 1e-9))
+        if external.shape[0]:
+            vx, vy, w = vx + external[i, 0], vy + external[i, 1], w + external[i, 2]
+        if hold.shape[0] and hold[i]:
+            vx, vy, w = 0.0, 0.0, 0.0
+        vel[i, 0], vel[i, 1], vel[i, 2] = vx, vy, w
+        dx, dy, dw = dt * vx, dt * vy, dt * w
+        new[i, 0], new[i, 1], new[i, 2] = poses[i, 0] + dx, poses[i, 1] + dy, wrap(poses[i, 2] + dw)
+        moved[i] = math.hypot(dx, dy)
+    return vel, new, excess, moved
 
 
 @dataclass
@@ -41,13 +105,6 @@ class UserDisc:
     radius: float          # [m]
     position: np.ndarray   # (2,) world frame [m]
     velocity: np.ndarray   # (2,) world frame [m/s]
-
-
-def limit_excess(command: np.ndarray, executed: np.ndarray) -> np.ndarray:
-    """Per robot, how much the world's limits changed a command, relative to its size:
-    |executed - command| / max(|command|, 1e-9) over the (vx, vy, omega) row."""
-    change = np.linalg.norm(np.asarray(executed) - np.asarray(command), axis=1)
-    return change / np.maximum(np.linalg.norm(command, axis=1), 1e-9)
 
 
 @dataclass
@@ -133,19 +190,14 @@ class World:
              hold: np.ndarray | None = None) -> np.ndarray:
         """Apply the command to all robots at once (Euler) after the speed limits and then the
         acceleration limits (relative to the current velocities); returns the distance moved.
-        `last_limit_excess` (N,) keeps how much the limits changed each robot's command
-        (`limit_excess`). Disturbances (applied by the simulator): `external` (N, 3) velocities
+        `last_limit_excess` (N,) keeps how much the limits changed each robot's command:
+        |executed - command| / max(|command|, 1e-9) over its (vx, vy, omega) row. Disturbances (applied by the simulator): `external` (N, 3) velocities
         added after the limits, `hold` (N,) robots held still; the velocities become the actual
         motion."""
-        command = np.asarray(command, dtype=float)
-        self.velocities = limit_acceleration(self.saturate(command), self.velocities,
-                                             self.accel_max * dt, self.alpha_max * dt)
-        self.last_limit_excess = limit_excess(command, self.velocities)
-        if external is not None:
-            self.velocities = self.velocities + external
-        if hold is not None:
-            self.velocities = np.where(np.asarray(hold, bool)[:, None], 0.0, self.velocities)
-        delta = dt * self.velocities
-        self.poses = self.poses + delta
-        self.poses[:, 2] = wrap_angle(self.poses[:, 2])
-        return np.hypot(delta[:, 0], delta[:, 1])
+        command = np.ascontiguousarray(command, dtype=float)
+        ext = _NO_EXTERNAL if external is None else np.ascontiguousarray(external, float)
+        held = _NO_HOLD if hold is None else np.ascontiguousarray(hold, np.bool_)
+        self.velocities, self.poses, self.last_limit_excess, moved = _integrate(
+            command, np.ascontiguousarray(self.velocities, float), self.poses, self.v_max,
+            self.omega_max, self.accel_max * dt, self.alpha_max * dt, ext, held, dt)
+        return moved
