@@ -30,7 +30,12 @@ from coord.controllers import make_controller
 from coord.diagnostics import bench
 from coord.sim import scenarios
 case = {c.name: c for c in bench.CASES}[sys.argv[1]]
-sc = scenarios.load(bench.SCENARIOS / case.scenario, case.overrides)
+try:  # where the tree ships its scenario files
+    from coord.diagnostics.shipped import scenario_file
+    path = scenario_file(case.scenario)
+except ImportError:
+    path = bench.SCENARIOS / case.scenario
+sc = scenarios.load(path, case.overrides)
 rng = np.random.default_rng(0)
 world = scenarios.build(sc, rng)
 ctrl = make_controller(sys.argv[2])

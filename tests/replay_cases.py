@@ -12,9 +12,11 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from coord.sim.record import TIMING_KEYS
+
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = Path(__file__).resolve().parent / "data" / "replay_records.json"
-TIMING = {"tpi_s", "tpi_std_s"}
+TIMING = set(TIMING_KEYS)
 # DSM under preset public_code at r = 0.1 (the code's emergency push), its keys spelled out
 DSM_CODE = {"radius": 0.1, "accel_max": 10.0, "alpha_max": 10.0, "dsm.accel_in_output": True,
             "dsm.code_output_filter": True, "dsm.combine": "angle", "dsm.emergency_gamma": 1.01,

@@ -83,7 +83,8 @@ def test_touching_lattices_are_measured_by_fcl():
     sq = [rectangle(1.0, 1.0) for _ in range(9)]
     world = CollisionWorld(sq)
     grid = np.array([[x, y, 0.0] for x in range(3) for y in range(3)], float)
-    for scale, touching in ((1.0, True), (1.0 + 1e-9, False), (1.0 - 1e-9, True)):
+    for scale, touching in ((1.0, True), (1.0 + 1e-9, False), (1.0 - 1e-9, True),
+                            (1.5, False)):  # 1.5: apart, edges on common lines
         world.set_poses(grid * [scale, scale, 1.0])
         brute, _ = _all_fcl(world, 9, 0, False)
         assert world.min_distance() == brute
@@ -96,6 +97,15 @@ def test_touching_lattices_are_measured_by_fcl():
     for scale in (1.0, 1.0 + 1e-12, 1.001):
         world.set_poses(np.array(ring) * [scale, scale, 1.0])
         assert world.min_distance() == _all_fcl(world, 7, 0, False)[0]
+
+
+def test_edges_on_one_line_but_apart_do_not_touch():
+    a = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    for shift in ([0.0, 2.0], [2.0, 0.0], [3.0, 0.0]):
+        b = a + shift
+        got = clearance.boundary_distance(a[:, 0].copy(), a[:, 1].copy(), 4, b[:, 0].copy(),
+                                          b[:, 1].copy(), 4)
+        assert got == pytest.approx(np.hypot(*shift) - 1.0)
 
 
 def test_the_narrow_phase_distance_is_the_polygons():

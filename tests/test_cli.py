@@ -12,10 +12,11 @@ from shapely_oracle import min_gap, posed_shapes
 from coord import cli
 from coord.experiments.store.results import ResultStore
 from coord.sim import scenarios
+from coord.sim.record import TIMING_KEYS as TIMING
 
 ROOT = Path(__file__).resolve().parents[1]
 ANTIPODAL = str(ROOT / "scenarios" / "antipodal.toml")
-TIMING = ("tpi_s", "tpi_std_s")
+
 KEYS = ("outcome", "robot_convergence", "t_conv_s", "dist_ratio", "tpi_s", "steps",
         "min_clearance_m")
 

@@ -24,10 +24,11 @@ from coord.experiments.run import run_episode
 from coord.experiments.store.results import ResultStore
 from coord.experiments.sweep import run_seed
 from coord.sim import scenarios
+from coord.sim.record import TIMING_KEYS
 
 ROOT = Path(__file__).resolve().parents[1]
 ANTIPODAL = ROOT / "scenarios" / "antipodal.toml"
-TIMING = ("tpi_s", "tpi_std_s")
+TIMING = TIMING_KEYS
 VOLATILE = (*TIMING, "created_at", "versions", "git_rev")
 
 

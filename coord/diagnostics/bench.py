@@ -1,14 +1,15 @@
-"""Controller time per iteration on the paper's scenarios and on larger hexagon lattices.
+"""Controller time per iteration and whole-step time on the paper's scenarios and on larger
+hexagon lattices.
 
-Each case runs the controller in closed loop (world stepped, the user walked and the attractors
-moved where the scenario has them, no collision checks) for a fixed
-number of steps from a seeded start and reports the controller's seconds per iteration, for
-all robots together (as the paper's Time Per Iteration).
+Each case is an episode of `coord.sim.loop.simulate` from a seeded start, ended after a fixed
+number of steps (or earlier at convergence or a collision). It reports the controller's seconds
+per iteration, for all robots together (as the paper's Time Per Iteration), and the whole
+simulated step's (`step_median_s`: the processes, sensing and command, the world's limits and
+integration, the collision test and the record's running quantities).
 """
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -19,7 +20,7 @@ from coord.controllers.base import release
 from coord.diagnostics.shipped import scenario_file
 from coord.errors import CoordError
 from coord.sim import scenarios
-from coord.sim.collision import CollisionWorld
+from coord.sim.loop import simulate
 
 # The paper's public code (GitHub Mikasatlx/VPFM-BioRob-EPFL) timed on this project's 2-core
 # machine, one run at a time: seconds per iteration, summed over all robots (its cost is
@@ -48,20 +49,25 @@ CASES = (
 
 def time_case(case: Case, method: str = "vpfm", steps: int = 300, seed: int = 0,
               overrides: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Seconds per controller call over `steps` closed-loop steps (after one warm-up call)."""
+    """Seconds per controller call and per whole step over at most `steps` steps."""
     sc = scenarios.load(scenario_file(case.scenario), case.overrides)
     rng = np.random.default_rng(seed)
     world = scenarios.build(sc, rng)
     ctrl = make_controller(method, overrides)
     try:
         ctrl.reset(world, rng)
-        times, solves, python = _closed_loop(ctrl, world, sc.dt, steps)
+        ep = simulate(world, ctrl, sc.dt, steps)
         workers = int(getattr(ctrl, "workers", 1))  # solver processes (CBF-MPC's pool)
     finally:
         release(ctrl)
+    times, step = ep.controller_seconds, ep.step_seconds
+    solves = [c["solve_s"] for c in ep.solver_calls if "solve_s" in c]
+    python = [c["python_s"] for c in ep.solver_calls if "python_s" in c]
     row = {"case": case.name, "method": method, "n_robots": world.n, "steps": len(times),
            "tpi_median_s": float(np.median(times)), "tpi_mean_s": float(times.mean()),
-           "tpi_p95_s": float(np.percentile(times, 95))}
+           "tpi_p95_s": float(np.percentile(times, 95)),
+           "step_median_s": float(np.median(step)), "step_p95_s": float(np.percentile(step, 95)),
+           "outcome": ep.record["outcome"]}
     if solves:
         row["solve_median_s"] = float(np.median(solves))
         # of the controller time, on each of its solver processes
@@ -74,37 +80,6 @@ def time_case(case: Case, method: str = "vpfm", steps: int = 300, seed: int = 0,
         lo, hi = PAPER_CODE_TPI[case.name]
         row["speedup_vs_paper_code"] = [lo / row["tpi_median_s"], hi / row["tpi_median_s"]]
     return row
-
-
-def _closed_loop(ctrl: Any, world: Any, dt: float, steps: int
-                 ) -> tuple[np.ndarray, list[float], list[float]]:
-    """Controller seconds per step, per robot solve seconds and per robot seconds of the work
-    around the solves (where reported) over `steps` steps (after one warm-up call)."""
-    ctrl.command(world, 0.0)  # loads compiled kernels
-    times = np.empty(steps)
-    solves: list[float] = []
-    world.dt = dt
-    guard = None  # with obstacles the episode's collision rule ends the timing (an overlapping
-    if world.n_obstacles:  # state is no state to time a controller on)
-        guard = CollisionWorld(world.polygons, walls=world.walls or None,
-                               user_radius=world.user.radius if world.user else None)
-    python: list[float] = []
-    for k in range(steps):
-        for proc in world.processes:  # the user's walk, moving attractors (untimed)
-            proc.before_command(world, k * dt)
-        t0 = time.perf_counter()
-        cmd = ctrl.command(world, k * dt)
-        times[k] = time.perf_counter() - t0
-        solves += [c["solve_s"] for c in cmd.info.solver_calls if "solve_s" in c]
-        python += [c["python_s"] for c in cmd.info.solver_calls if "python_s" in c]
-        world.step(cmd.velocities, dt)
-        for proc in world.processes:
-            proc.after_step(world, (k + 1) * dt)
-        if guard is not None:
-            guard.set_poses(world.poses, world.user.position if world.user else None)
-            if guard.any_collision():
-                return times[:k + 1], solves, python
-    return times, solves, python
 
 
 def select_cases(names: list[str] | None) -> tuple[Case, ...]:
@@ -126,7 +101,8 @@ def run(methods: list[str], steps: int = 300, cases: tuple[Case, ...] = CASES,
 
 
 def format_rows(rows: list[dict[str, Any]]) -> str:
-    head = f"{'case':<14}{'method':<12}{'N':>5}{'median ms':>11}{'p95 ms':>9}{'ms/robot':>10}"
+    head = (f"{'case':<14}{'method':<12}{'N':>5}{'ctrl ms':>11}{'p95 ms':>9}{'ms/robot':>10}"
+            f"{'step ms':>9}")
     lines = [head + "  vs paper's code"]
     solve_note = any("solve_median_s" in r for r in rows)
     for r in rows:
@@ -134,6 +110,7 @@ def format_rows(rows: list[dict[str, Any]]) -> str:
         lines.append(f"{r['case']:<14}{r['method']:<12}{r['n_robots']:>5}"
                      f"{1e3 * r['tpi_median_s']:>11.3f}{1e3 * r['tpi_p95_s']:>9.3f}"
                      f"{1e3 * r['tpi_median_s'] / r['n_robots']:>10.4f}"
+                     f"{1e3 * r['step_median_s']:>9.3f}"
                      + (f"  {vs[0]:.0f}-{vs[1]:.0f}x faster" if vs else "")
                      + (f"  median solve per robot {1e3 * r['solve_median_s']:.1f} ms"
                         if "solve_median_s" in r else "")

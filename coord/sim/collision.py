@@ -187,12 +187,6 @@ class CollisionWorld:
                          np.array([np.pad(v[:, 1], (0, mw - len(v)), mode="edge") for v in ring]
                                   ).reshape(len(ring), mw),
                          np.array([len(v) for v in ring], np.int64))
-        iu, ju = np.triu_indices(self.n, 1)
-        n_w, n_u = len(wall_parts), self.n if user_radius is not None else 0
-        self._slots = tuple(np.ascontiguousarray(v, np.int64) for v in (
-            np.concatenate([iu, np.repeat(np.arange(self.n), n_w), np.arange(n_u)]),
-            np.concatenate([ju, np.tile(np.arange(n_w), self.n), np.zeros(n_u, int)]),
-            np.repeat([0, 1, 2], [len(iu), self.n * n_w, n_u])))
         self._creq = fcl.CollisionRequest()
         self._mesh_req, self._epa_req = fcl.DistanceRequest(True), fcl.DistanceRequest(True, True)
         self._t = np.zeros(3)
@@ -318,15 +312,14 @@ class CollisionWorld:
         """Smallest signed distance over robot-robot, robot-wall and robot-user pairs: FCL's,
         over the pairs `clearance.candidates` cannot prove farther apart than the nearest.
         inf if there is no pair."""
-        a, b, kind = self._slots
-        if not len(a):
+        if self.n < 2 and not self._wall_shapes and self._user_xy is None:
             return math.inf
         user = (np.empty(0) if self._user_xy is None
                 else np.array([*self._user_xy, self.user_radius]))
-        picked = clearance.candidates(self._poses, self._body_x, self._body_y, self._nv,
-                                      self._rho, a, b, kind, *self._wall_xy, user)
-        return min(self._distance(int(a[k]), _KINDS[kind[k]], int(b[k]))[0]
-                   for k in picked.tolist())
+        a, b, kind = clearance.candidates(self._poses, self._body_x, self._body_y, self._nv,
+                                          self._rho, *self._wall_xy, user)
+        return min(self._distance(i, _KINDS[k], j)
+                   [0] for i, j, k in zip(a.tolist(), b.tolist(), kind.tolist()))
 
     def min_user_distance(self) -> float:
         """Smallest signed distance from any robot to the user: FCL's, over the robots

@@ -15,7 +15,7 @@ walk the user after it, and must all be done for the run to converge.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -37,6 +37,10 @@ class Episode:
     targets: np.ndarray | None = None   # (T + 1, N, 3) targets, with the trajectory
     user: np.ndarray | None = None      # (T + 1, 2) the user's centre, with the trajectory
     contact: tuple[str, int, int] | None = None  # (kind, robot, other) of the collision
+    controller_seconds: np.ndarray | None = None  # (T,) the controller's time of each step
+    step_seconds: np.ndarray | None = None  # (T,) each whole step's (record["step_s"])
+    solver_calls: list[dict[str, Any]] = field(default_factory=list)  # as the controller
+    # reported them (record["solver"] is their summary)
 
 
 def simulate(world: World, controller: Controller, dt: float, steps: int, *,
@@ -52,6 +56,7 @@ def simulate(world: World, controller: Controller, dt: float, steps: int, *,
     path = np.zeros(world.n)
     arrival = np.full(world.n, -1, dtype=np.int64)
     ctrl_s: list[float] = []
+    step_s: list[float] = []  # the whole step: sense, command, limits, collision, record
     traj = [start.copy()] if keep_trajectory else None
     targets = [world.targets.copy()] if keep_trajectory else None
     user_path = [np.array(user.position, float)] if keep_trajectory and user else None
@@ -64,6 +69,7 @@ def simulate(world: World, controller: Controller, dt: float, steps: int, *,
     excess: list[np.ndarray] = []  # per step, how much the world's limits changed each command
     for step in range(steps):
         t = step * dt
+        t_step = time.perf_counter()
         for proc in procs:
             proc.before_command(world, t)
         t0 = time.perf_counter()
@@ -90,18 +96,22 @@ def simulate(world: World, controller: Controller, dt: float, steps: int, *,
             outcome, min_clear = "collision", 0.0
             found = collisions.colliding_pairs()
             contact = (found[0].kind, found[0].a, found[0].b) if found else ("robot", -1, -1)
+            step_s.append(time.perf_counter() - t_step)
             break
         min_clear = min(min_clear, clearance)
         now = world.converged()
         arrival[(arrival < 0) & now] = step
-        if now.all() and all(proc.done(world) for proc in procs):
+        finished = now.all() and all(proc.done(world) for proc in procs)
+        step_s.append(time.perf_counter() - t_step)
+        if finished:
             outcome = "converged"
             break
     record = records.episode_metrics(
         outcome=outcome, steps=done, dt=dt, converged_final=world.converged(),
         path_length=path, straight_distance=np.hypot(*(start[:, :2] - world.targets[:, :2]).T),
         first_arrival_step=arrival, controller_seconds=np.asarray(ctrl_s),
-        min_clearance=min_clear, limit_excess=np.asarray(excess))
+        min_clearance=min_clear, limit_excess=np.asarray(excess),
+        step_seconds=np.asarray(step_s))
     if world.walls or user is not None:
         record["collided_with"] = None if contact is None else contact[0]
     if user is not None:
@@ -116,7 +126,9 @@ def simulate(world: World, controller: Controller, dt: float, steps: int, *,
     return Episode(record=record, world=world, start=start,
                    trajectory=None if traj is None else np.stack(traj),
                    targets=None if targets is None else np.stack(targets),
-                   user=None if user_path is None else np.stack(user_path), contact=contact)
+                   user=None if user_path is None else np.stack(user_path), contact=contact,
+                   controller_seconds=np.asarray(ctrl_s), step_seconds=np.asarray(step_s),
+                   solver_calls=calls)
 
 
 def _disturbances(procs: list, world: World, t: float

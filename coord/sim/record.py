@@ -19,9 +19,13 @@ from coord.errors import CoordError
 
 OUTCOMES: tuple[str, ...] = ("converged", "collision", "deadlock")
 RECORD_KEYS: tuple[str, ...] = (
-    "outcome", "robot_convergence", "t_conv_s", "dist_ratio", "tpi_s", "tpi_std_s",
+    "outcome", "robot_convergence", "t_conv_s", "dist_ratio", "tpi_s", "tpi_std_s", "step_s",
     "steps", "min_clearance_m", "makespan_s", "limit_interventions", "max_limit_excess",
 )
+# the wall-clock timings of a record (`wall_s`: the whole episode, set by its runner) and of
+# its solver summary: what two runs of one episode do not share
+TIMING_KEYS: tuple[str, ...] = ("tpi_s", "tpi_std_s", "step_s", "wall_s")
+SOLVER_TIMING_KEYS: tuple[str, ...] = ("build_s", "solve_median_s", "solve_p95_s", "solve_max_s")
 LIMIT_TOL = 1e-6  # a relative change of a command by the world's limits above this counts
 _STRAIGHT_EPS = 1e-9
 
@@ -50,6 +54,7 @@ def episode_metrics(
     controller_seconds: np.ndarray,
     min_clearance: float,
     limit_excess: np.ndarray | None = None,
+    step_seconds: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """Return the JSON-serializable record of one episode (keys: ``RECORD_KEYS``).
 
@@ -59,7 +64,8 @@ def episode_metrics(
     ``limit_excess`` (steps, N): per robot-step how much the world's speed and acceleration
     limits changed the command, relative to it (`World.step`); ``limit_interventions`` is the
     fraction of robot-steps above ``LIMIT_TOL``, ``max_limit_excess`` the largest (0.0 when
-    not given or empty).
+    not given or empty). ``step_s`` is the mean whole simulation step (sensing, command,
+    limits, collision test, the record's running quantities), None when not given.
     """
     if outcome not in OUTCOMES:
         raise CoordError(f"unknown outcome {outcome!r}; expected one of {', '.join(OUTCOMES)}",
@@ -88,12 +94,22 @@ def episode_metrics(
         "dist_ratio": dist_ratio,
         "tpi_s": float(secs.mean()) if secs.size else None,
         "tpi_std_s": float(secs.std(ddof=1)) if secs.size > 1 else (0.0 if secs.size else None),
+        "step_s": (float(np.mean(step_seconds)) if step_seconds is not None
+                   and len(step_seconds) else None),
         "steps": int(steps),
         "min_clearance_m": _float_or_none(min_clearance),
         "makespan_s": makespan,
         "limit_interventions": float((excess > LIMIT_TOL).mean()) if excess.size else 0.0,
         "max_limit_excess": float(excess.max()) if excess.size else 0.0,
     }
+
+
+def untimed(record: dict[str, Any]) -> dict[str, Any]:
+    """A record without its wall-clock timings (what two runs of one episode share)."""
+    out = {k: v for k, v in record.items() if k not in TIMING_KEYS}
+    if isinstance(out.get("solver"), dict):
+        out["solver"] = {k: v for k, v in out["solver"].items() if k not in SOLVER_TIMING_KEYS}
+    return out
 
 
 def solver_summary(calls: list[dict[str, Any]]) -> dict[str, Any] | None:

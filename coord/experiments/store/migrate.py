@@ -48,19 +48,10 @@ from coord.experiments.store.results import (
 )
 from coord.experiments.sweep import Experiment, jobs, load_experiment, run_seed
 from coord.presets import PRESET_KEY
+from coord.sim.record import untimed
 
-TIMING = ("tpi_s", "tpi_std_s")
 NEEDED = ("experiment", "method", "params", "run", "seed", "record")  # of every source row
 CLAIM_STALE_S = 2 * DEFAULT_TIMEOUT_S + 600.0  # as a sweep judges another's claims
-SOLVER_TIMING = ("build_s", "solve_median_s", "solve_p95_s", "solve_max_s")
-
-
-def untimed(record: dict[str, Any]) -> dict[str, Any]:
-    """A record without its wall-clock timings (what two runs of one episode share)."""
-    out = {k: v for k, v in record.items() if k not in TIMING}
-    if isinstance(out.get("solver"), dict):
-        out["solver"] = {k: v for k, v in out["solver"].items() if k not in SOLVER_TIMING}
-    return out
 
 
 def same_record(a: dict[str, Any], b: dict[str, Any]) -> bool:
