@@ -62,6 +62,10 @@ def test_the_compiled_step_is_the_numpy_formulas_bit_for_bit(seed):
         for got, ref in zip((world.velocities, world.poses, world.last_limit_excess, moved),
                             want):
             np.testing.assert_array_equal(got, ref)
+        world.targets = rng.uniform(-5, 5, (n, 3)) * [1, 1, 3]
+        d, a = world.target_errors()
+        np.testing.assert_array_equal(d, np.hypot(*(world.poses[:, :2] - world.targets[:, :2]).T))
+        np.testing.assert_array_equal(a, np.abs(_wrap(world.poses[:, 2] - world.targets[:, 2])))
         np.testing.assert_array_equal(limit_speed(cmd, world.v_max, world.omega_max),
                                       _step(np.zeros((n, 3)), cmd * 0, cmd, world.v_max,
                                             world.omega_max, np.inf, np.inf, 0.0, None,

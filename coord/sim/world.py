@@ -71,6 +71,16 @@ def _accel_rows(xi, previous, dv_max, domega_max):  # pragma: no cover
 
 
 @numba.njit(cache=True, nogil=True)
+def _target_errors(poses, targets):  # pragma: no cover
+    n = poses.shape[0]
+    d, a = np.empty(n), np.empty(n)
+    for i in range(n):
+        d[i] = math.hypot(poses[i, 0] - targets[i, 0], poses[i, 1] - targets[i, 1])
+        a[i] = abs(wrap(poses[i, 2] - targets[i, 2]))
+    return d, a
+
+
+@numba.njit(cache=True, nogil=True)
 def _integrate(command, velocities, poses, v_max, omega_max, dv_max, domega_max, external,
                hold, dt):  # pragma: no cover
     """`World.step` on all robots: the speed limits, then the acceleration limits, the
@@ -174,8 +184,7 @@ class World:
 
     def target_errors(self) -> tuple[np.ndarray, np.ndarray]:
         """Position error [m] and absolute wrapped orientation error [rad] per robot."""
-        d = np.hypot(*(self.poses[:, :2] - self.targets[:, :2]).T)
-        return d, np.abs(wrap_angle(self.poses[:, 2] - self.targets[:, 2]))
+        return _target_errors(self.poses, np.asarray(self.targets, float))
 
     def converged(self) -> np.ndarray:
         """(N,) robots within the position and orientation tolerances of their targets."""
