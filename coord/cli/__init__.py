@@ -87,7 +87,7 @@ def _parser() -> argparse.ArgumentParser:
     o.add_argument("--out", default="results", metavar="DIR",
                    help="where tables, figures/ and README.md go (default results)")
 
-    b = sub.add_parser("bench", help="controller time per iteration")
+    b = sub.add_parser("bench", help="controller and whole-step time per iteration")
     b.add_argument("--json", action="store_true", help="one JSON object per case and line")
     b.add_argument("--method", action="append", help="controllers to time (default vpfm)")
     b.add_argument("--steps", type=int, default=300)
