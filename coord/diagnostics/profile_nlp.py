@@ -30,11 +30,11 @@ VARIANTS: tuple[tuple[str, str, dict[str, Any]], ...] = (
     ("fatrop", "fatrop", {}),
     ("sqp", "sqp", {}),  # hpipm
     ("sqp-qrqp", "sqp", {"qpsol": "qrqp"}),
-    ("sqp-rti", "sqp", {"rti": True}),
+    ("rti", "rti", {}),  # one full SQP step from the shifted guess (`backends/rti.py`)
 )
 # the rows run by default: sqp-qrqp (dense active set) took 1.8 s per NLP here, minutes for
 # the set; ask for it with --backend sqp-qrqp
-DEFAULT = ("ipopt", "fatrop", "sqp", "sqp-rti")
+DEFAULT = ("ipopt", "fatrop", "sqp", "rti")
 
 
 def record(steps: int = 60, stride: int = 6, seed: int = 0, radius: float = 0.9,

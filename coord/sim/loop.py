@@ -14,6 +14,7 @@ walk the user after it, and must all be done for the run to converge.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -63,6 +64,7 @@ def simulate(world: World, controller: Controller, dt: float, steps: int, *,
     min_clear = collisions.min_distance()
     user_clear = collisions.min_user_distance() if user else None
     fallbacks = 0
+    failed: list[set[int]] = []  # per step, the robots whose solver call failed
     calls: list[dict[str, Any]] = list(getattr(controller, "warmup_calls", []))
     world.dt = dt
     outcome, done, contact = "deadlock", 0, None
@@ -77,6 +79,8 @@ def simulate(world: World, controller: Controller, dt: float, steps: int, *,
         ctrl_s.append(time.perf_counter() - t0)
         fallbacks += cmd.info.fallbacks
         calls.extend(cmd.info.solver_calls)
+        failed.append({c["robot"] for c in cmd.info.solver_calls
+                       if "robot" in c and not c.get("success", True)})
         external, hold = _disturbances(procs, world, t)
         path += world.step(cmd.velocities, dt, external, hold)
         excess.append(world.last_limit_excess)
@@ -123,12 +127,24 @@ def simulate(world: World, controller: Controller, dt: float, steps: int, *,
         record["solver"] = records.solver_summary(calls)
     if calls or fallbacks:
         record["fallbacks"] = fallbacks
+    if contact is not None and any(failed):
+        record["contact_after_failed_solve"] = _failed_before(contact, failed, dt)
     return Episode(record=record, world=world, start=start,
                    trajectory=None if traj is None else np.stack(traj),
                    targets=None if targets is None else np.stack(targets),
                    user=None if user_path is None else np.stack(user_path), contact=contact,
                    controller_seconds=np.asarray(ctrl_s), step_seconds=np.asarray(step_s),
                    solver_calls=calls)
+
+
+def _failed_before(contact: tuple[str, int, int], failed: list[set[int]], dt: float,
+                   window_s: float = 1.0) -> bool:
+    """Whether a robot of the colliding pair had a failed solver call in the `window_s`
+    seconds before the contact (the steps up to and including the colliding one)."""
+    kind, a, b = contact
+    robots = {a, b} if kind == "robot" else {a}
+    steps = max(1, math.ceil(window_s / dt - 1e-9))
+    return any(robots & f for f in failed[-steps:])
 
 
 def _disturbances(procs: list, world: World, t: float

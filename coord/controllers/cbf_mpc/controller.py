@@ -24,8 +24,8 @@ multipliers; with `warm_start = true` (IPOPT, SQP) it first tries a warm start (
 lam_x, lam_g; for IPOPT mu_init 1e-4, at most `warm_max_iter` iterations) and re-solves cold
 only if that fails. A failed solve (no success, or an exception) is recorded in the step's
 solver_calls (status, native status, iterations, solve_s, and python_s: the robot's work
-around the solve, of it select_s for the neighbour selection) and that robot commands zero
-(brakes) for the step. The robots' NLPs of a step are independent (each reads only its own
+around the solve, of it select_s for the neighbour selection) and that robot falls back
+(`fallback`: it commands zero, or the next input of its last feasible plan). The robots' NLPs of a step are independent (each reads only its own
 previous solution): with several cores they are solved in parallel by forked solver
 processes (`cbf_mpc.pool`, `COORD_NLP_WORKERS`) with the same results as in turn.
 """
@@ -110,6 +110,8 @@ class CBFMPC(Sensing):
         self.pool = SolvePool(self.problems, workers) if workers > 1 else None
         self.slot_owner = [[-1] * k_slots for _ in range(world.n)]
         self.warm: list[dict | None] = [None] * world.n
+        self.plan: list[np.ndarray] = [np.zeros((0, 3))] * world.n  # the unused inputs of
+        # each robot's last feasible plan (`fallback = "tail"`)
         self.u_prev = np.zeros((world.n, 3))
         self.dt = 0.0  # the Euler step: the simulation's control period, from world.dt
         self.solve_s: list[float] = []
@@ -221,12 +223,19 @@ class CBFMPC(Sensing):
         if not out.ok:
             self.warm[i] = None
             self.slot_owner[i] = [-1] * self.k_slots
+            plan = self.plan[i]
+            if self.cfg.fallback == "tail" and len(plan):
+                self.plan[i] = plan[1:]
+                call["fallback"] = "tail"
+                return plan[0].copy(), call
+            call["fallback"] = "stop"
             return np.zeros(3), call
         z = out.x
         if any(o is not None for o in owners):  # how far the decay condition was relaxed
             call["slack"] = float(max(0.0, 1.0 - z[prob.w_idx].min()))
             call["soft_violation"] = float(z[prob.sigma_idx].max(initial=0.0))
         self.warm[i] = {"x": z, "lam_x": out.lam_x, "lam_g": out.lam_g, "owners": owners}
+        self.plan[i] = z[prob.u_idx[1:]].copy()
         return z[prob.u_idx[0]].copy(), call
 
     def command(self, world: World, t: float) -> Command:

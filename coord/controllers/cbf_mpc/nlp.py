@@ -54,6 +54,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from coord.config import option
 from coord.controllers.cbf_mpc import backends
 from coord.controllers.cbf_mpc.dual import Piece, barrier_rows
 from coord.controllers.cbf_mpc.layout import Layout
@@ -87,7 +88,7 @@ class CBFMPCConfig:
     w_dual: float = 1e-2  # regularization ||lam||^2 + ||mu||^2 (curvature for IPOPT; any
     # feasible dual pair still bounds the distance from below, so safety is unaffected)
     barrier: bool = True  # False: no barrier constraints (plain tracking MPC)
-    nlp_solver: str = "ipopt"  # NLP back-end (`cbf_mpc.backends`): ipopt, fatrop, sqp
+    nlp_solver: str = "ipopt"  # NLP back-end (`cbf_mpc.backends`): ipopt, fatrop, sqp, rti
     solver_options: dict[str, Any] = field(default_factory=dict)  # native options merged over
     # the back-end's defaults (e.g. {"ipopt.max_iter": 50}, {"qpsol": "osqp"})
     jit: bool = False  # compile the NLP's functions to C (casadi jit; needs a C compiler,
@@ -102,6 +103,10 @@ class CBFMPCConfig:
     dual_init: Literal["predicted", "current"] = "predicted"  # dual variables' initial guess:
     # the closed-form distance duals at the guess's predicted poses of step k, or (the original)
     # those of the current distance for every step (then only for slots new this step)
+    fallback: Literal["stop", "tail"] = option("stop")  # a robot whose NLP fails: "stop"
+    # commands zero (the world's acceleration limits brake it, if it has any); "tail" the next
+    # input of its last feasible plan, then the one after while the failures last, zero once
+    # the plan has run out (what a receding-horizon controller usually keeps)
 
     def check(self):
         if self.horizon < 1:

@@ -1,7 +1,7 @@
 """casadi `sqpmethod`: sequential quadratic programming, one QP per iteration solved by a
 casadi conic plugin (`qpsol`: hpipm with the NLP's stage structure by default, or qrqp, osqp),
-the exact Lagrangian Hessian convexified for the QP; `rti = true` in `solver_options` makes it
-the real-time iteration (one QP per step from the shifted previous solution)."""
+the exact Lagrangian Hessian convexified for the QP; `rti = true` in `solver_options` stops it
+after one iteration (the `rti` back-end, `backends/rti.py`, which also takes the full step)."""
 
 from __future__ import annotations
 

@@ -1,0 +1,139 @@
+"""CBF-MPC's receding horizon: each solve starts from the previous plan shifted by one step,
+a failed solve falls back as `fallback` says (stop, or the tail of the last feasible plan), the
+real-time iteration (`nlp_solver = "rti"`) is one full QP step from that guess, and a record
+says whether a collision followed a failed solve."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from coord.controllers import make_controller
+from coord.controllers.base import Command, StepInfo
+from coord.controllers.cbf_mpc import controller as cbf_controller
+from coord.controllers.cbf_mpc.backends.base import Outcome
+from coord.sim.geometry import rectangle
+from coord.sim.loop import simulate
+from coord.sim.world import World
+
+FAST = {"horizon": 6, "cbf_steps": 3}
+TIGHT = {"ipopt.tol": 1e-10, "ipopt.acceptable_iter": 0, "ipopt.max_iter": 1000}
+
+
+def _robot_near_a_wall() -> World:
+    """One 0.4 m square heading 2 m to the right past a block it senses."""
+    return World(polygons=[rectangle(0.4, 0.4)], poses=np.array([[-1.0, 0.0, 0.0]]),
+                 targets=np.array([[1.0, 0.3, 0.4]]), v_max=np.array([0.8]),
+                 omega_max=np.array([2.0]), buffer=np.full(1, 0.1),
+                 sensing_radius=np.full(1, 2.0), dt=0.1,
+                 walls=[(rectangle(0.4, 0.4), np.array([0.0, -0.6, 0.0]))])
+
+
+def _run(ctrl, world: World, steps: int) -> list[np.ndarray]:
+    out = []
+    for k in range(steps):
+        cmd = ctrl.command(world, k * world.dt)
+        out.append(cmd.velocities[0].copy())
+        world.step(cmd.velocities, world.dt)
+    return out
+
+
+def test_each_guess_is_the_previous_plan_shifted_by_one_step():
+    world = _robot_near_a_wall()
+    ctrl = make_controller("cbf_mpc", FAST)
+    ctrl.reset(world, np.random.default_rng(0))
+    _run(ctrl, world, 1)
+    prob, plan = ctrl.problems[0], ctrl.warm[0]["x"]
+    ctrl.command(world, world.dt)
+    guess = ctrl.last_args["x0"]
+    np.testing.assert_array_equal(guess[prob.u_idx[:-1]], plan[prob.u_idx[1:]])
+    np.testing.assert_array_equal(guess[prob.u_idx[-1]], plan[prob.u_idx[-1]])  # held
+
+
+def _failing(monkeypatch) -> None:
+    """Every solve from now on fails (as an IPOPT that hit its iteration cap)."""
+    def fail(prob, attempts):
+        out = Outcome(False, "MAX_ITER", "Maximum_Iterations_Exceeded", 3, None, None, None,
+                      0.0)
+        return {"out": out, "solve_s": 0.0, "cpu_s": 0.0, "iterations": 3, "attempts": 1}
+    monkeypatch.setattr(cbf_controller, "run_attempts", fail)
+
+
+@pytest.mark.parametrize("fallback", ["stop", "tail"])
+def test_a_failed_solve_falls_back_as_configured(monkeypatch, fallback):
+    world = _robot_near_a_wall()
+    ctrl = make_controller("cbf_mpc", {**FAST, "fallback": fallback})
+    ctrl.reset(world, np.random.default_rng(0))
+    _run(ctrl, world, 2)
+    plan = ctrl.warm[0]["x"][ctrl.problems[0].u_idx]  # the last feasible plan u_0..u_5
+    _failing(monkeypatch)
+    got = _run(ctrl, world, 7)
+    if fallback == "stop":
+        assert all(np.array_equal(u, np.zeros(3)) for u in got)
+    else:  # u_1 .. u_5 of the last plan, then nothing left: stop
+        np.testing.assert_array_equal(np.array(got[:5]), plan[1:])
+        assert np.array_equal(got[5], np.zeros(3)) and np.array_equal(got[6], np.zeros(3))
+    assert ctrl.cfg.fallback == fallback
+
+
+def test_rti_takes_one_full_qp_step_which_solves_a_quadratic_problem():
+    """Without neighbours the NLP is a QP (Euler dynamics, quadratic costs, the speed row
+    inactive near the target): one full SQP step from any guess is its solution."""
+    def near() -> World:
+        w = _robot_near_a_wall()
+        w.walls, w.poses = [], np.array([[0.9, 0.25, 0.3]])
+        return w
+    ref = make_controller("cbf_mpc", {**FAST, "solver_options": TIGHT})
+    rti = make_controller("cbf_mpc", {**FAST, "nlp_solver": "rti"})
+    for ctrl in (ref, rti):
+        ctrl.reset(near(), np.random.default_rng(0))
+    a, b = ref.command(near(), 0.0), rti.command(near(), 0.0)
+    (call,) = b.info.solver_calls
+    assert call["success"] and call["iterations"] == 1
+    assert np.abs(a.velocities).max() > 0.2  # far from the guess (at rest) ...
+    np.testing.assert_allclose(b.velocities, a.velocities, atol=1e-4)  # ... reached in one
+
+
+def test_rti_near_obstacles_is_one_iteration_per_step():
+    world = _robot_near_a_wall()
+    ctrl = make_controller("cbf_mpc", {**FAST, "nlp_solver": "rti"})
+    ctrl.reset(world, np.random.default_rng(0))
+    calls = []
+    for k in range(15):
+        cmd = ctrl.command(world, k * world.dt)
+        calls += cmd.info.solver_calls
+        world.step(cmd.velocities, world.dt)
+    assert all(c["iterations"] == 1 for c in calls)
+    assert sum(c["success"] for c in calls) >= 12 and calls[-1]["slots"] >= 1
+
+
+class _FailsThenCrashes:
+    """Drives two squares into each other; robot `who` reports a failed solve at `step`."""
+
+    def __init__(self, who: int, step: int):
+        self.who, self.step, self.k = who, step, 0
+
+    def reset(self, world, rng):
+        pass
+
+    def command(self, world, t):
+        calls = [{"robot": i, "success": not (i == self.who and self.k == self.step),
+                  "status": "SOLVED", "build_s": 0.0, "solve_s": 0.0, "iterations": 1}
+                 for i in range(world.n)]
+        self.k += 1
+        return Command(np.array([[0.5, 0.0, 0.0], [-0.5, 0.0, 0.0]]),
+                       StepInfo(solver_calls=calls))
+
+
+@pytest.mark.parametrize("who, step, expected", [(0, 15, True), (1, 15, True),
+                                                 (0, 3, False), (0, 99, None)])
+def test_the_record_says_whether_a_collision_followed_a_failed_solve(who, step, expected):
+    """The squares touch after 20 steps of 0.1 s (2 m closed): a failure at step 15 lies
+    within the second before, one at step 3 does not, none at all adds no field."""
+    world = World(polygons=[rectangle(0.4, 0.4)] * 2, poses=np.array([[-1.2, 0, 0.0], [1.2, 0, 0]]),
+                  targets=np.array([[2.0, 0, 0.0], [-2.0, 0, 0]]), v_max=np.full(2, 1.0),
+                  omega_max=np.full(2, 1.0), sensing_radius=np.full(2, 1.0),
+                  buffer=np.full(2, 0.1))
+    ep = simulate(world, _FailsThenCrashes(who, step), 0.1, 30)
+    assert ep.record["outcome"] == "collision"
+    assert ep.record.get("contact_after_failed_solve") is expected
