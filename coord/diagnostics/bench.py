@@ -61,8 +61,9 @@ def time_case(case: Case, method: str = "vpfm", steps: int = 300, seed: int = 0,
     finally:
         release(ctrl)
     times, step = ep.controller_seconds, ep.step_seconds
-    solves = [c["solve_s"] for c in ep.solver_calls if "solve_s" in c]
-    python = [c["python_s"] for c in ep.solver_calls if "python_s" in c]
+    calls = [c for c in ep.solver_calls if not c.get("warmup")]  # the reset's are untimed
+    solves = [c["solve_s"] for c in calls if "solve_s" in c]
+    python = [c["python_s"] for c in calls if "python_s" in c]
     row = {"case": case.name, "method": method, "n_robots": world.n, "steps": len(times),
            "tpi_median_s": float(np.median(times)), "tpi_mean_s": float(times.mean()),
            "tpi_p95_s": float(np.percentile(times, 95)),
