@@ -188,7 +188,7 @@ def wait_for_rows(db: Path, proc: subprocess.Popen, n: int, timeout: float = 120
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_sigterm_ends_a_ray_sweep_like_ctrl_c_and_stops_its_local_ray(tmp_path: Path) -> None:
-    exp = write_experiment(tmp_path, name="term", runs=24, t_max="[6.0]")
+    exp = write_experiment(tmp_path, name="term", runs=60, t_max="[20.0]")  # still running
     db = tmp_path / "term.db"
     proc = subprocess.Popen([sys.executable, "-m", "coord.cli", "sweep", exp, "--db", str(db),
                              "--executor", "ray", "--jobs", "2", "--no-table"], env=ENV,
@@ -210,7 +210,7 @@ def test_sigterm_ends_a_ray_sweep_like_ctrl_c_and_stops_its_local_ray(tmp_path: 
     if left:
         os.killpg(proc.pid, signal.SIGKILL)
     assert left == []
-    assert 2 <= raw_count(db)[0] < 24
+    assert 2 <= raw_count(db)[0] < 60
 
 
 @pytest.fixture

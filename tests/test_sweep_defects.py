@@ -166,7 +166,7 @@ def _alive(pid: int) -> bool:
 
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
 def test_workers_end_with_their_driver(tmp_path: Path, sig: int) -> None:
-    exp = write_experiment(tmp_path, runs=40, t_max="[20.0]")
+    exp = write_experiment(tmp_path, runs=400, t_max="[20.0]")  # far more than a second's work
     db = tmp_path / "r.db"
     proc = subprocess.Popen([sys.executable, "-m", "coord.cli", "sweep", exp, "--db", str(db),
                              "--jobs", "2", "--no-table"], env=ENV, stdout=subprocess.DEVNULL,
@@ -179,6 +179,7 @@ def test_workers_end_with_their_driver(tmp_path: Path, sig: int) -> None:
             time.sleep(0.1)
         assert len(workers) >= 2, "no workers seen"
         time.sleep(1.0)
+        assert proc.poll() is None, "the sweep ended before the signal"
         os.kill(proc.pid, sig)
         _, err = proc.communicate(timeout=30)
     finally:
