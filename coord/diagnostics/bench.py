@@ -22,10 +22,11 @@ from coord.errors import CoordError
 from coord.sim import scenarios
 from coord.sim.loop import simulate
 
-# The paper's public code (GitHub Mikasatlx/VPFM-BioRob-EPFL) timed on this project's 2-core
-# machine, one run at a time: seconds per iteration, summed over all robots (its cost is
-# centralized), most of it rebuilding shapely polygons for the point distances.
-PAPER_CODE_TPI = {"antipodal_10": (0.24, 0.34), "hexagons_19": (0.55, 0.93)}
+# The paper's public code (GitHub Mikasatlx/VPFM-BioRob-EPFL) on its own scenes, seconds per
+# iteration summed over all robots (its cost is centralized), the range over its four methods:
+# `python benchmarks/paper_code.py --code CHECKOUT speed --modes 1 2 3 4` on this project's
+# 2-core machine (results/bench.txt); most of it rebuilds shapely polygons for the distances.
+PAPER_CODE_TPI = {"antipodal_10": (0.25, 0.43), "hexagons_19": (0.82, 1.38)}
 PAPER_CODE_METHODS = ("vpfm", "vpf", "dsm", "safe_hdsm")  # the methods the public code has
 
 
