@@ -111,8 +111,37 @@ def first_contact(agents) -> tuple[str, str] | None:
     return None
 
 
-def code_episode(module, scene: Scene, seed: int, iterations: int, contacts: bool = True) -> dict:
-    """One run of the code's scene from `random.seed(seed)` (its only draws)."""
+def simultaneous(agents) -> None:
+    """Make the code's robots command together: its step computes their velocities in turn,
+    each robot sensing the new velocities of those before it (a Gauss-Seidel order the paper
+    does not describe); wrapped, each new velocity is held back until every robot has its own
+    and is set just before the code integrates it (its `compute_metrics` runs first)."""
+    held = {}
+
+    def compute(agent, update):
+        def run(*args, **kwargs):
+            before = np.copy(agent.linear_velocity), agent.angular_velocity
+            update(*args, **kwargs)
+            held[id(agent)] = np.copy(agent.linear_velocity), agent.angular_velocity
+            agent.linear_velocity, agent.angular_velocity = before
+        return run
+
+    def release(agent, metrics):
+        def run(*args, **kwargs):
+            if id(agent) in held:
+                agent.linear_velocity, agent.angular_velocity = held.pop(id(agent))
+            return metrics(*args, **kwargs)
+        return run
+
+    for agent in agents:
+        agent.update_velocity = compute(agent, agent.update_velocity)
+        agent.compute_metrics = release(agent, agent.compute_metrics)
+
+
+def code_episode(module, scene: Scene, seed: int, iterations: int, contacts: bool = True,
+                 together: bool = False) -> dict:
+    """One run of the code's scene from `random.seed(seed)` (its only draws); `together`:
+    its robots command simultaneously (`simultaneous`)."""
     from autonomous_furniture.dynamical_system_animation import DynamicalSystemAnimation
     from dynamic_obstacle_avoidance.containers import ObstacleContainer
 
@@ -125,6 +154,8 @@ def code_episode(module, scene: Scene, seed: int, iterations: int, contacts: boo
     anim = DynamicalSystemAnimation(it_max=iterations, dt_simulation=scene.dt, dt_sleep=0.0)
     anim.setup(obstacle_environment=env, agent=agents, user_id_list=users,
                num_goals=num_goals, anim=False)
+    if together:
+        simultaneous([a for a in agents if a.object_type != "user" and not a.static])
     user = [a for a in agents if a.object_type == "user"]
     start = [float(v) for v in user[0].position] if user else None
     goal = [float(v) for v in user[0]._goal_pose.position] if user else None
@@ -176,7 +207,7 @@ def speed(code: Path, iterations: int, modes: list[int], scenes: list[str]) -> N
 
 
 def runs(code: Path, name: str, changes: dict, seeds: int, first: int, iterations: int,
-         out: Path, radius: float | None) -> None:
+         out: Path, radius: float | None, together: bool = False) -> None:
     scene = SCENES[name]
     if radius is not None:
         scene = Scene(scene.script, scene.dt, radius, scene.walls, scene.person, scene.bench_case)
@@ -189,7 +220,8 @@ def runs(code: Path, name: str, changes: dict, seeds: int, first: int, iteration
             if seed in done:
                 continue
             row = {"scene": name, "r": scene.radius, "set": changes,
-                   **code_episode(module, scene, seed, iterations)}
+                   **({"simultaneous": True} if together else {}),
+                   **code_episode(module, scene, seed, iterations, together=together)}
             with out.open("a") as f:
                 f.write(json.dumps(row) + "\n")
             print(json.dumps(row), flush=True)
@@ -219,6 +251,8 @@ def main() -> None:
     r.add_argument("--first-seed", type=int, default=0)
     r.add_argument("--iterations", type=int, default=400)
     r.add_argument("--out", type=Path, required=True)
+    r.add_argument("--simultaneous", action="store_true",
+                   help="robots command together, not in turn as the code's step does")
     a = p.parse_args()
     os.environ.setdefault("MPLBACKEND", "Agg")
     use_checkout(a.code.resolve())
@@ -226,7 +260,7 @@ def main() -> None:
         speed(a.code.resolve(), a.iterations, a.modes, a.scenes)
     else:
         runs(a.code.resolve(), a.scene, dict(a.set), a.seeds, a.first_seed, a.iterations,
-             a.out, a.r)
+             a.out, a.r, a.simultaneous)
 
 
 if __name__ == "__main__":

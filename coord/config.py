@@ -168,15 +168,16 @@ def describe(hint: Any) -> str:
 NEUTRAL = "coord.neutral"  # field metadata: the value at which a field changes nothing
 
 
-def option(default: Any, *, neutral: Any = dataclasses.MISSING) -> Any:
+def option(default: Any, *, neutral: Any = dataclasses.MISSING, kw_only: bool = False) -> Any:
     """A config or scenario field added after episodes were stored: at its `neutral` value
     (by default its default) it keeps the behaviour from before it existed, so an episode at
     that value keeps its key (`coord.experiments.episodes`). To change the default later,
-    keep `neutral` at the old value: episodes at the new default are then keyed apart."""
+    keep `neutral` at the old value: episodes at the new default are then keyed apart.
+    `kw_only`: for a base class whose subclasses add fields without defaults."""
     keep = default if neutral is dataclasses.MISSING else neutral
     if isinstance(default, (list, dict, set)):
         raise TypeError("option() takes immutable defaults (a tuple, not a list)")
-    return dataclasses.field(default=default, metadata={NEUTRAL: keep})
+    return dataclasses.field(default=default, metadata={NEUTRAL: keep}, kw_only=kw_only)
 
 
 def neutral_values(cls: type) -> dict[str, Any]:

@@ -288,7 +288,10 @@ def test_missing_file(tmp_path: Path) -> None:
                                       ({"n_robots": "ten"}, "n_robots"), ({"speed": 1.0}, "speed"),
                                       ({"family": "dense_hexagons"}, "family"),
                                       ({"accel_max": 0.0}, "accel_max"),
-                                      ({"alpha_max": "off"}, "alpha_max")])
+                                      ({"alpha_max": "off"}, "alpha_max"),
+                                      ({"omega_max": 0.0}, "omega_max"),
+                                      ({"omega_max": "code"}, "omega_max"),
+                                      ({"edge_points_sides_max": 2}, "edge_points_sides_max")])
 def test_bad_overrides_name_the_key(over: dict, key: str) -> None:
     with pytest.raises(CoordError) as info:
         scenarios.load(ANTIPODAL, over)
@@ -307,6 +310,33 @@ def test_acceleration_limits_reach_the_world() -> None:
     assert np.isinf(scenarios.build(scenarios.load(ANTIPODAL), rng).accel_max)  # "none"
     world = scenarios.build(scenarios.load(ANTIPODAL, {"accel_max": 10, "alpha_max": 4.5}), rng)
     assert (world.accel_max, world.alpha_max) == (10.0, 4.5)
+
+
+def test_angular_speed_limit_rim_or_a_number() -> None:
+    rng = np.random.default_rng(3)
+    world = scenarios.build(scenarios.load(ANTIPODAL, {"radius": 0.9}), rng)
+    radii = [max(np.hypot(*np.asarray(p.vertices).T)) for p in world.polygons]
+    np.testing.assert_allclose(world.omega_max, world.v_max / radii, rtol=1e-12)  # "rim"
+    world = scenarios.build(scenarios.load(ANTIPODAL, {"radius": 0.9, "omega_max": 1.5}), rng)
+    assert np.all(world.omega_max == 1.5)
+
+
+def test_edge_points_only_up_to_a_number_of_sides() -> None:
+    """The public code's antipodal polygons: vertices and edge midpoints on the 3-, 4- and
+    5-gons, vertices alone on the 6- and 7-gons."""
+    rng = np.random.default_rng(0)
+    sc = scenarios.load(ANTIPODAL, {"radius": 0.9, "edge_points_sides_max": 5})
+    world = scenarios.build(sc, rng)
+    for i, poly in enumerate(world.polygons):
+        v = np.asarray(poly.vertices)
+        points = world.control_body[world.control_owner == i]
+        mids = (v + np.roll(v, -1, axis=0)) / 2
+        expected = np.concatenate([v, mids]) if len(v) <= 5 else v
+        assert len(points) == len(expected)
+        gaps = np.linalg.norm(points[:, None] - expected[None], axis=2)
+        assert gaps.min(axis=1).max() < 1e-12 and gaps.min(axis=0).max() < 1e-12
+    every = scenarios.build(scenarios.load(ANTIPODAL, {"radius": 0.9}), rng)
+    assert list(every.control_count) == [2 * (3 + i % 5) for i in range(10)]
 
 
 def test_negative_grid_is_rejected() -> None:

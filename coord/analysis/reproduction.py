@@ -93,7 +93,7 @@ def section(groups_by_table: dict[str, list[dict[str, Any]]], paper: dict[str, A
                                                    paper.get(tid, {}).get("key")):
             links = ", ".join(f"[{name}]({figure_dir}/{tid}_{name}{figures.VARIANTS}.png)"
                               for name in figures.FIGURES)
-            parts += [f"The variants beside the paper's configuration: {links}.", ""]
+            parts += [f"Variant figures: {links}.", ""]
     parts.append(END)
     return "\n".join(parts)
 

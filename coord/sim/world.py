@@ -135,6 +135,7 @@ class World:
     tol_pos: float = 0.05        # a robot is converged within tol_pos [m] ...
     tol_ang: float = 0.05        # ... and tol_ang [rad] of its target (paper Sec. IV-A)
     edge_points: str | float = "none"
+    edge_points_sides_max: int | None = None  # edge points only on polygons with <= this many sides
     velocities: np.ndarray = field(default=None)  # (N, 3)
     walls: list[tuple[Polygon, np.ndarray]] = field(default_factory=list)
     dt: float | None = None      # control period [s], set by the simulation
@@ -156,7 +157,9 @@ class World:
         if self.velocities is None:
             self.velocities = np.zeros((n, 3))
         self.shapes = PolygonSet(self.polygons)
-        cps = [control_points(p, self.edge_points) for p in self.polygons]
+        most = self.edge_points_sides_max
+        cps = [control_points(p, self.edge_points if most is None or len(p.vertices) <= most
+                              else "none") for p in self.polygons]
         self.control_body = np.concatenate(cps)
         self.control_owner = np.repeat(np.arange(n), [len(c) for c in cps])
         self.control_count = np.array([len(c) for c in cps])

@@ -12,6 +12,7 @@ from typing import Any, Literal, TypeVar
 import numpy as np
 import shapely
 
+from coord.config import option
 from coord.errors import CoordError
 from coord.sim.geometry import Polygon
 from coord.sim.world import World
@@ -60,6 +61,14 @@ class Common:
     # limits |dv| <= 10 m/s^2 dt and |d omega| <= 10 rad/s^2 dt after the speed limits.
     accel_max: float | Literal["none"]  # linear [m/s^2]
     alpha_max: float | Literal["none"]  # angular [rad/s^2]
+    # The angular speed limit, where the paper states none. "rim": v_max / circumradius (a
+    # rotation alone moves no vertex faster than v_max); a number: that limit for every robot
+    # (the public code's parameter files: 1.5 rad/s).
+    omega_max: float | Literal["rim"] = option("rim", kw_only=True)  # [rad/s]
+    # Edge control points (`edge_points`) only on polygons with at most this many sides; "all":
+    # on every polygon. The public code's regular polygons: 5 (its 6- and 7-gons carry their
+    # vertices only).
+    edge_points_sides_max: int | Literal["all"] = option("all", kw_only=True)
 
     def check(self) -> Iterator[tuple[str, str]]:
         yield from bounded(self)
@@ -69,6 +78,11 @@ class Common:
         for name in ("accel_max", "alpha_max"):
             if getattr(self, name) != "none" and not getattr(self, name) > 0:
                 yield name, f"must be positive or \"none\", got {getattr(self, name)}"
+        if self.omega_max != "rim" and not self.omega_max > 0:
+            yield "omega_max", f"must be positive or \"rim\", got {self.omega_max}"
+        if self.edge_points_sides_max != "all" and not self.edge_points_sides_max >= 3:
+            yield "edge_points_sides_max", (f"must be at least 3 or \"all\", got "
+                                            f"{self.edge_points_sides_max}")
         if self.buffer >= self.sensing_radius:
             yield "buffer", (f"must be less than sensing_radius ({self.buffer:g} >= "
                              f"{self.sensing_radius:g}): a robot senses nothing beyond it")
@@ -140,12 +154,16 @@ def make_world(scenario: Common, polygons: list[Polygon], poses, targets, v_max)
     """The World of a family's polygons, poses and speed limits, with the common keys."""
     n = len(polygons)
     v_max = np.broadcast_to(np.asarray(v_max, float), (n,)).copy()
-    radius = np.array([p.circumradius for p in polygons])
+    if scenario.omega_max == "rim":  # rotation alone moves no vertex faster than v_max
+        omega_max = v_max / np.array([p.circumradius for p in polygons])
+    else:
+        omega_max = np.full(n, float(scenario.omega_max))
+    sides = scenario.edge_points_sides_max
     return World(polygons=polygons, poses=np.asarray(poses, float),
-                 targets=np.asarray(targets, float), v_max=v_max,
-                 omega_max=v_max / radius,  # rim-speed limit: rotation alone moves no vertex faster than v_max
+                 targets=np.asarray(targets, float), v_max=v_max, omega_max=omega_max,
                  sensing_radius=np.full(n, scenario.sensing_radius),
                  buffer=np.full(n, scenario.buffer), edge_points=scenario.edge_points,
+                 edge_points_sides_max=None if sides == "all" else int(sides),
                  tol_pos=scenario.tol_pos, tol_ang=scenario.tol_ang, dt=scenario.dt,
                  accel_max=limit_value(scenario.accel_max), alpha_max=limit_value(scenario.alpha_max))
 
