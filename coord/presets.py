@@ -12,10 +12,11 @@ project knows it: its LASA-library modulation (E from the radial direction, no t
 modulation only where Gamma < 1.5, one faded neighbour velocity per point, neighbours
 combined in angle space), repulsion from the nearest object only, its Safe-HDSM safety module,
 DSM's emergency push inside Gamma < 1.01 (a radial push replacing the modulated velocity),
-its fusion weights (r_sen / (Gamma - 1) - 1, zero beyond the sensing range) and output stage
+DSM's and Safe-HDSM's Gamma (1 + (d - b), floored at 1.001 inside the buffer), its fusion weights (r_sen / (Gamma - 1) - 1, zero beyond the sensing range) and output stage
 (clipped to 0.6 m/s and 1.5 rad/s, the acceleration limits, then low-pass 0.75 / 0.25,
 robots within 0.03 m / 0.03 rad of their targets on which no repulsion acts stopped), and its
-runtime's acceleration limits (10 m/s^2, 10 rad/s^2). The paper's metrics stay (tolerances
+runtime's acceleration limits (10 m/s^2, 10 rad/s^2) and angular speed limit (1.5 rad/s for
+every robot, its parameter files' value). The paper's metrics stay (tolerances
 0.05 m / 0.05 rad, its starts).
 """
 
@@ -93,13 +94,15 @@ _CODE_OUTPUT = {"fusion_weights": "public_code", "code_output_filter": True, "ac
 
 register(Preset(
     name="public_code",
-    doc="the paper's public code: its departures for the method and its acceleration limits",
+    doc="the paper's public code: its departures for the method, its acceleration limits and "
+        "its angular speed limit",
     methods={
         "vpfm": {**_CODE_MODULATION, "repulsion_from": "nearest", **_CODE_OUTPUT},
         "vpf": {"repulsion_from": "nearest", **_CODE_OUTPUT},
-        "dsm": {**_CODE_MODULATION, "emergency_gamma": 1.01, "emergency_push": "public_code",
-                **_CODE_OUTPUT},
-        "safe_hdsm": {**_CODE_MODULATION, "safety": "public_code", **_CODE_OUTPUT},
+        "dsm": {**_CODE_MODULATION, "distance": "public_code", "emergency_gamma": 1.01,
+                "emergency_push": "public_code", **_CODE_OUTPUT},
+        "safe_hdsm": {**_CODE_MODULATION, "distance": "public_code", "safety": "public_code",
+                      **_CODE_OUTPUT},
     },
-    scenario={"accel_max": 10.0, "alpha_max": 10.0},
+    scenario={"accel_max": 10.0, "alpha_max": 10.0, "omega_max": 1.5},
 ))

@@ -51,9 +51,16 @@ def _run(extra: dict, n: int = 4):
     return "deadlock", last
 
 
+# The mechanism below was measured under (9)'s Gamma (`distance = "buffer"`), before the
+# preset took the code's; the outcomes hold under either.
+BUFFER_GAMMA = {"distance": "buffer"}
+
+
 def test_four_robots_converge_with_the_code_push_and_collide_with_the_v_max_form():
     assert _run({})[0] == "converged"
-    outcome, (poses, prox, xdot, cmd) = _run({"emergency_push": "v_max"})
+    assert _run({"emergency_push": "v_max"})[0] == "collision"
+    assert _run(BUFFER_GAMMA)[0] == "converged"
+    outcome, (poses, prox, xdot, cmd) = _run({"emergency_push": "v_max", **BUFFER_GAMMA})
     assert outcome == "collision"
     r = int(np.argmin(prox.distance))  # the nearest point of the last step before contact
     i, p, n = prox.robot[r], prox.point[r], prox.normal[r]
@@ -236,11 +243,11 @@ def test_the_code_push_replaces_the_fast_modulated_attraction_at_the_point():
     desired velocity leaves 9 at ~0.5 m/s, the fused robot's speed is ~0.4 m/s and, after
     the output stage, the pair opens; with the v_max form the point leaves at ~1 m/s but inside a fused robot speed of
     ~3.6 m/s (f stretched by lambda_e ~ 2) that the 0.6 m/s limit scales by ~1/6, so the
-    pair closes."""
-    f, push, speed, closing = _fusion_at_contact({})
+    pair closes (under (9)'s Gamma)."""
+    f, push, speed, closing = _fusion_at_contact(BUFFER_GAMMA)
     assert 1.5 < f < 2.5 and push > 0.3
     assert speed < 0.6 and closing < -0.05
-    f, push, speed, closing = _fusion_at_contact({"emergency_push": "v_max"})
+    f, push, speed, closing = _fusion_at_contact({"emergency_push": "v_max", **BUFFER_GAMMA})
     assert push > 0.6 and speed > 3.0 and closing > 0.1
 
 

@@ -20,7 +20,8 @@ from coord.experiments.sweep import jobs, load_experiment, sweep
 ROOT = Path(__file__).resolve().parents[1]
 
 # The 26 lines table2_public_code.toml and table3_public_code.toml repeated before the preset
-# (the public code's departures per method and its acceleration limits), plus DSM's push.
+# (the public code's departures per method and its acceleration limits), plus DSM's push and
+# DSM's and Safe-HDSM's Gamma, and the angular speed limit, found running the code side by side.
 CODE_MODULATION = {"no_tail_effect": True, "modulation_cutoff": 1.5, "radial_basis": True,
                    "neighbor_velocity": "public_code", "combine": "angle"}
 CODE_OUTPUT = {"fusion_weights": "public_code", "code_output_filter": True, "accel_in_output": True,
@@ -28,16 +29,19 @@ CODE_OUTPUT = {"fusion_weights": "public_code", "code_output_filter": True, "acc
 WRITTEN_OUT = {
     "vpfm": {**CODE_MODULATION, "repulsion_from": "nearest", **CODE_OUTPUT},
     "vpf": {"repulsion_from": "nearest", **CODE_OUTPUT},
-    "dsm": {**CODE_MODULATION, **CODE_OUTPUT, "emergency_gamma": 1.01, "emergency_push": "public_code"},
-    "safe_hdsm": {**CODE_MODULATION, "safety": "public_code", **CODE_OUTPUT},
+    "dsm": {**CODE_MODULATION, **CODE_OUTPUT, "emergency_gamma": 1.01, "emergency_push": "public_code",
+            "distance": "public_code"},
+    "safe_hdsm": {**CODE_MODULATION, "safety": "public_code", **CODE_OUTPUT,
+                  "distance": "public_code"},
 }
+SCENARIO = {"accel_max": 10.0, "alpha_max": 10.0, "omega_max": 1.5}
 
 
 @pytest.mark.parametrize("method", sorted(WRITTEN_OUT))
 def test_public_code_expands_to_the_keys_the_experiment_files_wrote_out(method):
     keys, scen = presets.expand(method, {"preset": "public_code"})
     assert presets.strip(keys) == WRITTEN_OUT[method]
-    assert scen == {"accel_max": 10.0, "alpha_max": 10.0}
+    assert scen == SCENARIO
     cfg = make_controller(method, {"preset": "public_code"}).cfg
     for k, v in WRITTEN_OUT[method].items():
         assert getattr(cfg, k) == v
@@ -55,7 +59,7 @@ def test_the_experiment_files_use_the_preset():
         exp, scen = load_experiment(ROOT / f"scenarios/paper/{table}_public_code.toml")
         assert all(p == {"preset": "public_code"} for p in exp.method_params.values())
         for job in jobs(exp, scen, runs=1):
-            assert job.overrides["accel_max"] == 10.0 and job.overrides["alpha_max"] == 10.0
+            assert all(job.overrides[k] == v for k, v in SCENARIO.items())
             assert job.method_params == {"preset": "public_code",
                                          **WRITTEN_OUT[job.method]}
 
@@ -125,7 +129,7 @@ def test_methods_json_lists_every_method_with_keys_and_presets(capsys):
     doc = {k["name"]: k["doc"] for k in dsm["keys"]}
     assert doc["c_n"].startswith("lambda_n = 1 - c_n / Gamma")
     assert doc["distance"].startswith("[24][25]'s distance function")  # comment above it
-    assert dsm["presets"][0]["scenario"] == {"accel_max": 10.0, "alpha_max": 10.0}
+    assert dsm["presets"][0]["scenario"] == SCENARIO
     qp = next(r for r in rows if r["name"] == "vpfm_qp")
     assert {b["name"] for b in qp["blocks"]} >= {"speed", "omega", "accel", "wheels",
                                                   "robots", "walls", "user", "workspace"}

@@ -115,6 +115,33 @@ def test_vpfm_step_matches_literal_reference(path, radius, seed, near_goal):
     np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-8)
 
 
+def test_gamma_code_hand_values():
+    """The public code's Gamma: 1 + (d - b) beyond the buffer, floored at 1.001 within it."""
+    assert fields.gamma_code(0.45, 0.15) == pytest.approx(1.3)
+    assert fields.gamma_code(0.1505, 0.15) == pytest.approx(1.0005)  # no floor beyond b
+    assert fields.gamma_code(0.15, 0.15) == 1.001 and fields.gamma_code(0.02, 0.15) == 1.001
+
+
+@pytest.mark.parametrize("gap", [0.05, 0.1, 0.151, 0.3])
+def test_dsm_with_the_code_gamma_weighs_points_by_it(gap):
+    """distance = "public_code": every row's Gamma is the code's, so a point's fusion weight
+    (14) is the largest r_sen / (Gamma - 1) of its rows (8), from buffer and gap alone."""
+    poses = np.array([[0.0, 0.0, 0.0], [0.4 + gap, 0.0, 0.0]])
+    world = World(polygons=[geometry_rectangle(0.4, 0.4)] * 2, poses=poses, targets=poses.copy(),
+                  v_max=np.full(2, 1.0), omega_max=np.full(2, 1.0),
+                  sensing_radius=np.full(2, 2.0), buffer=np.full(2, 0.15))
+    ctrl = make_controller("dsm", {"distance": "public_code"})
+    prox = sense(world)
+    _, weight, _ = point_velocities(world, prox, prox.points.copy(), ctrl.switches)
+    g = np.maximum(prox.distance - 0.15 + 1.0, 1.0)
+    g[g <= 1.0] = 1.001
+    expected = np.zeros(len(prox.points))
+    np.maximum.at(expected, prox.point, 2.0 / (g - 1.0))
+    np.testing.assert_allclose(weight, np.where(expected > 0, expected, 1.0), rtol=1e-12)
+    faces = np.isclose(prox.points[:, 0], 0.2) & (world.control_owner == 0)
+    assert np.allclose(weight[faces], 2.0 / (max(gap - 0.15, 0.001)), rtol=1e-9)
+
+
 def test_gamma_buffer_hand_values():
     assert fields.gamma_buffer(0.1, 0.3, 0.01) == pytest.approx(1.001)
     assert fields.gamma_buffer(0.3, 0.3, 0.01) == pytest.approx(1.003)  # continuous at d = b

@@ -81,19 +81,22 @@ def header(groups_by_table: dict[str, list[dict[str, Any]]], date: str | None = 
 
 def section(groups_by_table: dict[str, list[dict[str, Any]]], paper: dict[str, Any],
             figure_dir: str = "figures", date: str | None = None) -> str:
-    """The generated Markdown of README.md: header, then per table its figures and files."""
+    """The generated Markdown of README.md: header, then per table its files, the links to
+    its figures and the outcomes figure itself."""
     parts = [BEGIN, "", "### Generated figures", "", header(groups_by_table, date), ""]
     for tid in groups_by_table:
         title = paper.get(tid, {}).get("title", tid)
-        parts += [f"#### {tid}: {title}", "",
-                  f"Table: [{tid}.md]({tid}.md), [{tid}.csv]({tid}.csv).", ""]
-        for name in figures.FIGURES:
-            parts += [f"![{tid} {name}]({figure_dir}/{tid}_{name}.png)", ""]
+        first, *rest = figures.FIGURES
+        files = [f"[{tid}.md]({tid}.md)", f"[{tid}.csv]({tid}.csv)"]
+        files += [f"[{name}]({figure_dir}/{tid}_{name}.png)" for name in rest]
+        line = ", ".join(files)
         if figures.VARIANTS in figures.figure_sets(groups_by_table[tid],
                                                    paper.get(tid, {}).get("key")):
-            links = ", ".join(f"[{name}]({figure_dir}/{tid}_{name}{figures.VARIANTS}.png)"
-                              for name in figures.FIGURES)
-            parts += [f"Variant figures: {links}.", ""]
+            line += "; variants: " + ", ".join(
+                f"[{name}]({figure_dir}/{tid}_{name}{figures.VARIANTS}.png)"
+                for name in figures.FIGURES)
+        parts += [f"#### {tid}: {title}", "", line + ".", "",
+                  f"![{tid} {first}]({figure_dir}/{tid}_{first}.png)", ""]
     parts.append(END)
     return "\n".join(parts)
 

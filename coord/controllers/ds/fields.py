@@ -32,6 +32,14 @@ def gamma_buffer(d: float, b: float, beta: float) -> float:
 
 
 @jit
+def gamma_code(d: float, b: float) -> float:
+    """The public code's Gamma: 1 + (d - b) beyond the buffer (its margin), 1.001 on and
+    inside it (its floor); (9) with beta -> 0 outside the buffer."""
+    g = d - b + 1.0
+    return g if g > 1.0 else 1.001
+
+
+@jit
 def eigenvalues(gamma: float, c_n: float, c_e: float):
     """lambda_n = 1 - c_n / Gamma, lambda_e = 1 + c_e / Gamma (6)."""
     return 1.0 - c_n / gamma, 1.0 + c_e / gamma

@@ -25,6 +25,7 @@ from coord.controllers.ds.fields import (
     eigenvalues,
     emergency_speed,
     gamma_buffer,
+    gamma_code,
     gamma_plain,
     modulated_attraction,
     repulsion_range,
@@ -38,6 +39,7 @@ from coord.controllers.ds.switches import (
     COMBINE_LINEAR,
     COMBINE_PRODUCT,
     DIST_BUFFER,
+    DIST_CODE,
     FROM_LARGEST,
     NBR_APPROACHING_NORMAL,
     NBR_CODE,
@@ -102,8 +104,12 @@ def _row_weights(point, robot, nbr, dist, buffer, r_sen, n_pts, sw):  # pragma: 
     weight = np.zeros(n_pts)
     for r in range(len(point)):
         d = max(dist[r], _MIN_DISTANCE)
-        gam[r] = (gamma_buffer(d, buffer[nbr[r]], sw.beta) if sw.distance == DIST_BUFFER
-                  else gamma_plain(d))
+        if sw.distance == DIST_BUFFER:
+            gam[r] = gamma_buffer(d, buffer[nbr[r]], sw.beta)
+        elif sw.distance == DIST_CODE:
+            gam[r] = gamma_code(d, buffer[nbr[r]])
+        else:
+            gam[r] = gamma_plain(d)
         w_row[r] = dynamic_weight(gam[r], r_sen[robot[r]])
         weight[point[r]] = max(weight[point[r]], w_row[r])  # (14)
     for p in range(n_pts):

@@ -20,8 +20,8 @@ NBR_FULL, NBR_APPROACHING_NORMAL, NBR_NONE, NBR_CODE = 0, 1, 2, 3
 NEIGHBOR_VELOCITY = {"full": NBR_FULL, "approaching_normal": NBR_APPROACHING_NORMAL,
                      "none": NBR_NONE, "public_code": NBR_CODE}
 # the distance function Gamma_k(d)
-DIST_BUFFER, DIST_PLAIN = 0, 1
-DISTANCE = {"buffer": DIST_BUFFER, "plain": DIST_PLAIN}
+DIST_BUFFER, DIST_PLAIN, DIST_CODE = 0, 1, 2
+DISTANCE = {"buffer": DIST_BUFFER, "plain": DIST_PLAIN, "public_code": DIST_CODE}
 # the repulsive term added to the attraction (13); "code_safety": the public code's Safe-HDSM
 REP_NONE, REP_REGULATED, REP_SAFETY, REP_CODE_SAFETY = 0, 1, 2, 3
 REPULSION = {"none": REP_NONE, "regulated": REP_REGULATED, "safety": REP_SAFETY,
@@ -33,7 +33,7 @@ class Switches(NamedTuple):
 
     modulation: bool = True   # modulate the attraction (2)-(8)
     repulsion: int = REP_REGULATED  # REPULSION: none, VPFM's (10)-(12), Safe-HDSM's safety
-    distance: int = DIST_BUFFER     # DISTANCE: buffered (9) or plain d + 1
+    distance: int = DIST_BUFFER     # DISTANCE: buffered (9), plain d + 1 or the code's
     c_n: float = 1.0
     c_e: float = 1.0
     beta: float = 0.01
