@@ -12,7 +12,7 @@ project knows it: its LASA-library modulation (E from the radial direction, no t
 modulation only where Gamma < 1.5, one faded neighbour velocity per point, neighbours
 combined in angle space), repulsion from the nearest object only, its Safe-HDSM safety module,
 DSM's emergency push inside Gamma < 1.01 (a radial push replacing the modulated velocity),
-DSM's and Safe-HDSM's Gamma (1 + (d - b), floored at 1.001 inside the buffer), its fusion weights (r_sen / (Gamma - 1) - 1, zero beyond the sensing range) and output stage
+its Gamma (1 + (d - b), floored at 1.001 inside the buffer), its fusion weights (r_sen / (Gamma - 1) - 1, zero beyond the sensing range) and output stage
 (clipped to 0.6 m/s and 1.5 rad/s, the acceleration limits, then low-pass 0.75 / 0.25,
 robots within 0.03 m / 0.03 rad of their targets on which no repulsion acts stopped), and its
 runtime's acceleration limits (10 m/s^2, 10 rad/s^2) and angular speed limit (1.5 rad/s for
@@ -89,6 +89,7 @@ def strip(params: dict[str, Any]) -> dict[str, Any]:
 
 _CODE_MODULATION = {"no_tail_effect": True, "modulation_cutoff": 1.5, "radial_basis": True,
                     "neighbor_velocity": "public_code", "combine": "angle"}
+_CODE_GAMMA = {"distance": "public_code"}  # its Gamma, shared by the four methods
 _CODE_OUTPUT = {"fusion_weights": "public_code", "code_output_filter": True, "accel_in_output": True,
                 "stop_when_converged": True, "stop_tolerance": 0.03}
 
@@ -97,11 +98,11 @@ register(Preset(
     doc="the paper's public code: its departures for the method, its acceleration limits and "
         "its angular speed limit",
     methods={
-        "vpfm": {**_CODE_MODULATION, "repulsion_from": "nearest", **_CODE_OUTPUT},
-        "vpf": {"repulsion_from": "nearest", **_CODE_OUTPUT},
-        "dsm": {**_CODE_MODULATION, "distance": "public_code", "emergency_gamma": 1.01,
+        "vpfm": {**_CODE_MODULATION, "repulsion_from": "nearest", **_CODE_GAMMA, **_CODE_OUTPUT},
+        "vpf": {"repulsion_from": "nearest", **_CODE_GAMMA, **_CODE_OUTPUT},
+        "dsm": {**_CODE_MODULATION, **_CODE_GAMMA, "emergency_gamma": 1.01,
                 "emergency_push": "public_code", **_CODE_OUTPUT},
-        "safe_hdsm": {**_CODE_MODULATION, "distance": "public_code", "safety": "public_code",
+        "safe_hdsm": {**_CODE_MODULATION, **_CODE_GAMMA, "safety": "public_code",
                       **_CODE_OUTPUT},
     },
     scenario={"accel_max": 10.0, "alpha_max": 10.0, "omega_max": 1.5},

@@ -18,13 +18,15 @@ ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = Path(__file__).resolve().parent / "data" / "replay_records.json"
 TIMING = set(TIMING_KEYS)
 # DSM under preset public_code at r = 0.1 (the code's emergency push), its keys spelled out
-DSM_CODE = {"radius": 0.1, "accel_max": 10.0, "alpha_max": 10.0, "dsm.accel_in_output": True,
+DSM_CODE = {"radius": 0.1, "accel_max": 10.0, "alpha_max": 10.0, "omega_max": 1.5,
+            "dsm.distance": "public_code", "dsm.accel_in_output": True,
             "dsm.code_output_filter": True, "dsm.combine": "angle", "dsm.emergency_gamma": 1.01,
             "dsm.emergency_push": "public_code", "dsm.fusion_weights": "public_code",
             "dsm.modulation_cutoff": 1.5, "dsm.neighbor_velocity": "public_code",
             "dsm.no_tail_effect": True, "dsm.radial_basis": True, "dsm.stop_tolerance": 0.03,
             "dsm.stop_when_converged": True}
-SAFE_HDSM_CODE = {"radius": 0.4, "accel_max": 10.0, "alpha_max": 10.0,
+SAFE_HDSM_CODE = {"radius": 0.4, "accel_max": 10.0, "alpha_max": 10.0, "omega_max": 1.5,
+                  "safe_hdsm.distance": "public_code",
                   "safe_hdsm.accel_in_output": True, "safe_hdsm.code_output_filter": True,
                   "safe_hdsm.fusion_weights": "public_code", "safe_hdsm.stop_tolerance": 0.03,
                   "safe_hdsm.combine": "angle", "safe_hdsm.modulation_cutoff": 1.5,

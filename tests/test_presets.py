@@ -21,14 +21,15 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # The 26 lines table2_public_code.toml and table3_public_code.toml repeated before the preset
 # (the public code's departures per method and its acceleration limits), plus DSM's push and
-# DSM's and Safe-HDSM's Gamma, and the angular speed limit, found running the code side by side.
+# the code's Gamma and the angular speed limit, found running the code side by side.
 CODE_MODULATION = {"no_tail_effect": True, "modulation_cutoff": 1.5, "radial_basis": True,
                    "neighbor_velocity": "public_code", "combine": "angle"}
 CODE_OUTPUT = {"fusion_weights": "public_code", "code_output_filter": True, "accel_in_output": True,
                "stop_when_converged": True, "stop_tolerance": 0.03}
 WRITTEN_OUT = {
-    "vpfm": {**CODE_MODULATION, "repulsion_from": "nearest", **CODE_OUTPUT},
-    "vpf": {"repulsion_from": "nearest", **CODE_OUTPUT},
+    "vpfm": {**CODE_MODULATION, "repulsion_from": "nearest", **CODE_OUTPUT,
+             "distance": "public_code"},
+    "vpf": {"repulsion_from": "nearest", **CODE_OUTPUT, "distance": "public_code"},
     "dsm": {**CODE_MODULATION, **CODE_OUTPUT, "emergency_gamma": 1.01, "emergency_push": "public_code",
             "distance": "public_code"},
     "safe_hdsm": {**CODE_MODULATION, "safety": "public_code", **CODE_OUTPUT,

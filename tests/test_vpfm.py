@@ -122,15 +122,16 @@ def test_gamma_code_hand_values():
     assert fields.gamma_code(0.15, 0.15) == 1.001 and fields.gamma_code(0.02, 0.15) == 1.001
 
 
+@pytest.mark.parametrize("method", ["dsm", "vpfm", "vpf"])
 @pytest.mark.parametrize("gap", [0.05, 0.1, 0.151, 0.3])
-def test_dsm_with_the_code_gamma_weighs_points_by_it(gap):
+def test_the_code_gamma_weighs_points_by_it(gap, method):
     """distance = "public_code": every row's Gamma is the code's, so a point's fusion weight
     (14) is the largest r_sen / (Gamma - 1) of its rows (8), from buffer and gap alone."""
     poses = np.array([[0.0, 0.0, 0.0], [0.4 + gap, 0.0, 0.0]])
     world = World(polygons=[geometry_rectangle(0.4, 0.4)] * 2, poses=poses, targets=poses.copy(),
                   v_max=np.full(2, 1.0), omega_max=np.full(2, 1.0),
                   sensing_radius=np.full(2, 2.0), buffer=np.full(2, 0.15))
-    ctrl = make_controller("dsm", {"distance": "public_code"})
+    ctrl = make_controller(method, {"distance": "public_code"})
     prox = sense(world)
     _, weight, _ = point_velocities(world, prox, prox.points.copy(), ctrl.switches)
     g = np.maximum(prox.distance - 0.15 + 1.0, 1.0)

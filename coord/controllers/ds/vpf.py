@@ -10,15 +10,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+from coord.config import option
 from coord.controllers.base import register
 from coord.controllers.ds.base import CodeOutput, DSController
-from coord.controllers.ds.switches import REPULSION_FROM, Switches
+from coord.controllers.ds.switches import DISTANCE, REPULSION_FROM, Switches
 
 
 @dataclass(frozen=True)
 class VPFConfig(CodeOutput):
     beta: float = 0.01  # eq. (9)(11), as VPFM
     repulsion_from: Literal["largest", "nearest"] = "largest"  # as VPFM (13)
+    distance: Literal["buffer", "public_code"] = option("buffer")  # as VPFM
 
     def check(self):
         if not self.beta > 0:
@@ -27,7 +29,8 @@ class VPFConfig(CodeOutput):
 
     def switches(self) -> Switches:
         return Switches(modulation=False, beta=self.beta,
-                        repulsion_from=REPULSION_FROM[self.repulsion_from])
+                        repulsion_from=REPULSION_FROM[self.repulsion_from],
+                        distance=DISTANCE[self.distance])
 
 
 @register("vpf", VPFConfig)

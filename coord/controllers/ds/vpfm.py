@@ -12,10 +12,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+from coord.config import option
 from coord.controllers.base import register
 from coord.controllers.ds.base import CodeModulation, CodeOutput, DSController
 from coord.controllers.ds.switches import (
     COMBINE,
+    DISTANCE,
     NEIGHBOR_VELOCITY,
     REPULSION,
     REPULSION_FROM,
@@ -40,6 +42,8 @@ class VPFMConfig(CodeModulation, CodeOutput):
     neighbor_velocity: Literal["full", "approaching_normal", "public_code"] = "full"
     combine: Literal["linear", "angle"] = "linear"  # code: angle-space weighted sum, not (7)
     repulsion_from: Literal["largest", "nearest"] = "largest"  # code: the nearest object only
+    # code: its Gamma, 1 + (d - b) beyond the buffer and 1.001 on and inside it, not (9)
+    distance: Literal["buffer", "public_code"] = option("buffer")
 
     def check(self):
         if not (self.c_n > 0 and self.c_e > 0):
@@ -55,7 +59,8 @@ class VPFMConfig(CodeModulation, CodeOutput):
             repulsion=REPULSION["regulated" if self.repulsion else "none"],
             c_n=self.c_n, c_e=self.c_e, beta=self.beta, **self.modulation_switches(),
             neighbor_velocity=NEIGHBOR_VELOCITY[self.neighbor_velocity],
-            combine=COMBINE[self.combine], repulsion_from=REPULSION_FROM[self.repulsion_from])
+            combine=COMBINE[self.combine], repulsion_from=REPULSION_FROM[self.repulsion_from],
+            distance=DISTANCE[self.distance])
 
 
 @register("vpfm", VPFMConfig)
