@@ -12,12 +12,12 @@ project knows it: its LASA-library modulation (E from the radial direction, no t
 modulation only where Gamma < 1.5, one faded neighbour velocity per point, neighbours
 combined in angle space), repulsion from the nearest object only, its Safe-HDSM safety module,
 DSM's emergency push inside Gamma < 1.01 (a radial push replacing the modulated velocity),
-its Gamma (1 + (d - b), floored at 1.001 inside the buffer), its fusion weights (r_sen / (Gamma - 1) - 1, zero beyond the sensing range) and output stage
-(clipped to 0.6 m/s and 1.5 rad/s, the acceleration limits, then low-pass 0.75 / 0.25,
-robots within 0.03 m / 0.03 rad of their targets on which no repulsion acts stopped), and its
-runtime's acceleration limits (10 m/s^2, 10 rad/s^2) and angular speed limit (1.5 rad/s for
-every robot, its parameter files' value). The paper's metrics stay (tolerances
-0.05 m / 0.05 rad, its starts).
+its Gamma (1 + (d - b), floored at 1.001 inside the buffer), its fusion weights (r_sen /
+(Gamma - 1) - 1, zero beyond the sensing range) and output stage (clipped to 0.6 m/s and 1.5
+rad/s, the acceleration limits, then low-pass 0.75 / 0.25, robots within 0.03 m / 0.03 rad of
+their targets on which no repulsion acts stopped), and its runtime's acceleration limits (10
+m/s^2, 10 rad/s^2) and angular speed limit (1.5 rad/s for every robot, its parameter files'
+value). The paper's metrics stay (tolerances 0.05 m / 0.05 rad, its starts).
 """
 
 from __future__ import annotations
