@@ -171,11 +171,11 @@ def test_a_file_naming_a_preset_claims_the_rows_stored_from_its_keys(tmp_path: P
                                                                      capsys) -> None:
     from coord import presets
 
-    keys = presets.expand("vpfm", {"preset": "public_code"})[0]
+    keys, scenario = presets.expand("vpfm", {"preset": "public_code"})
     explicit = "\n".join(f"{k} = {json.dumps(v)}" for k, v in keys.items() if k != "preset")
     exp = write_experiment(tmp_path, runs=2)
-    text = Path(exp).read_text().replace("t_max = [3.0]", "t_max = [3.0]\naccel_max = [10.0]\n"
-                                         "alpha_max = [10.0]")
+    grid = "".join(f"\n{k} = [{json.dumps(v)}]" for k, v in scenario.items())
+    text = Path(exp).read_text().replace("t_max = [3.0]", "t_max = [3.0]" + grid)
     Path(exp).write_text(text + "\n[method_params.vpfm]\n" + explicit + "\n")
     db = tmp_path / "old.db"
     assert cli.main(["sweep", exp, "--db", str(db), "--no-table"]) == 0
