@@ -15,7 +15,7 @@ from coord.controllers import base as controllers
 from coord.experiments import episodes
 from coord.experiments.episodes import Job, canonical_json, resolve
 from coord.experiments.store.migrate import untimed
-from coord.experiments.store.results import LEGACY_SCHEMA, canonical_params
+from coord.experiments.store.rows import LEGACY_SCHEMA, canonical_params
 from coord.experiments.sweep import run_seed
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -14,12 +14,8 @@ import numpy as np
 import pytest
 
 from coord.errors import CoordError
-from coord.experiments.store.results import (
-    ResultStore,
-    canonical_params,
-    git_revision,
-    package_versions,
-)
+from coord.experiments.store.results import ResultStore
+from coord.experiments.store.rows import canonical_params, git_revision, package_versions
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -24,7 +24,7 @@ except ModuleNotFoundError:  # pragma: no cover - Python 3.10
 from coord.analysis.metrics import aggregate
 from coord.errors import CoordError
 from coord.experiments.provenance import cpu_name
-from coord.experiments.store.results import canonical_params, git_revision, package_versions
+from coord.experiments.store.rows import canonical_params, git_revision, package_versions
 from coord.sim.record import OUTCOMES, every_solve_failed
 
 # the paper's Tables I-V, package data (an installed wheel holds it too)

@@ -33,7 +33,8 @@ from coord.experiments import plugins
 from coord.experiments.episodes import Job, Resolver, Task
 from coord.experiments.executors import task as tasks
 from coord.experiments.executors.local import SerialExecutor
-from coord.experiments.store.results import ResultStore, canonical_params
+from coord.experiments.store.results import ResultStore
+from coord.experiments.store.rows import canonical_params
 from coord.sim import scenarios
 from coord.sim.record import every_solve_failed
 

@@ -32,18 +32,16 @@ from typing import Any
 from coord.errors import CoordError
 from coord.experiments.episodes import Job, Resolver, Task
 from coord.experiments.executors.task import DEFAULT_TIMEOUT_S
-from coord.experiments.store.results import (
-    BUSY_TIMEOUT_S,
+from coord.experiments.store.results import BUSY_TIMEOUT_S, ResultStore, stale_claim
+from coord.experiments.store.rows import (
     CLAIMS,
     INDEX,
     SCHEMA,
     SETTINGS,
     TABLE,
-    ResultStore,
     Row,
     canonical_params,
     is_legacy,
-    stale_claim,
     table_info,
 )
 from coord.experiments.sweep import Experiment, jobs, load_experiment, run_seed
