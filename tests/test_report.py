@@ -9,14 +9,8 @@ import numpy as np
 import pytest
 
 from coord.analysis.metrics import aggregate
-from coord.analysis.tables import (
-    PAPER_TABLES_PATH,
-    group_records,
-    load_paper_tables,
-    markdown_table,
-    method_display,
-    write_csv,
-)
+from coord.analysis.paper_tables import PAPER_TABLES_PATH, load_paper_tables
+from coord.analysis.tables import group_records, markdown_table, method_display, write_csv
 from coord.errors import CoordError
 from coord.sim.record import episode_metrics
 

@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from coord import config
-from coord.analysis import figures, tables
+from coord.analysis import figures, paper_tables, tables
 from coord.errors import CoordError
 from coord.experiments.provenance import cpu_name
 from coord.experiments.store.results import ResultStore
@@ -114,7 +114,7 @@ def write_report(db: str | Path, out: str | Path, date: str | None = None) -> li
     """Write tables, figures and README.md's generated section into ``out``; returns the
     paths written. The paper tables without stored results are skipped."""
     out = Path(out)
-    paper = tables.load_paper_tables()
+    paper = paper_tables.load_paper_tables()
     groups_by_table: dict[str, list[dict[str, Any]]] = {}
     written: list[Path] = []
     with ResultStore(db, create=False) as store:

@@ -10,30 +10,21 @@ from __future__ import annotations
 
 import csv
 import datetime as _dt
-import importlib.resources
 import math
 from collections import Counter
 from pathlib import Path
 from typing import Any
 
-try:
-    import tomllib
-except ModuleNotFoundError:  # pragma: no cover - Python 3.10
-    import tomli as tomllib
-
 from coord.analysis.metrics import aggregate
+from coord.analysis.paper_tables import RATES, STATS, is_number
 from coord.errors import CoordError
 from coord.experiments.provenance import cpu_name
 from coord.experiments.store.rows import canonical_params, git_revision, package_versions
 from coord.sim.record import OUTCOMES, every_solve_failed
 
-# the paper's Tables I-V, package data (an installed wheel holds it too)
-PAPER_TABLES_PATH = Path(str(importlib.resources.files("coord") / "data" / "paper_tables.toml"))
 METHOD_NAMES = {"polytopic_vo": "Polytopic-VO", "cbf_mpc": "CBF-MPC", "dsm": "DSM", "vpf": "VPF",
                 "safe_hdsm": "Safe-HDSM", "vpfm": "VPFM", "vpfm_qp": "VPFM-QP"}
 KEY_PARAMS = {"radius_m": "radius", "density_pct": "density"}
-RATES = ("scr", "rcr", "coll", "dead")
-STATS = ("t_conv", "dist_ratio", "tpi")
 _ROBOT_COLS = ("rcr", "scr", "coll", "dead", *STATS)
 COLUMNS = {"table1": ("scr", "coll", "dead", *STATS), "table2": _ROBOT_COLS, "table3": _ROBOT_COLS}
 HEADERS = {"scr": "SCR [%]", "rcr": "RCR [%]", "coll": "Coll. [%]", "dead": "Dead. [%]",
@@ -46,58 +37,6 @@ CAPTION = ("Cells: ours (paper). Rates in % with 95 % Wilson interval; mean ± s
            " iteration (paper: Python 3.8, Intel i7-13700); n notes episodes with no result"
            " (failed), whose every solver call failed (unsolved), and runs stored with"
            " several seeds.")
-
-
-def _is_num(x: Any) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
-
-
-def _check_row(row: Any, where: str, key: str | None, file: str) -> None:
-    if not isinstance(row, dict):
-        raise CoordError("must be a table", file=file, field=where)
-    if not isinstance(row.get("method"), str) or not row["method"]:
-        raise CoordError("missing or non-string method", file=file, field=f"{where}.method")
-    for name in RATES:
-        if name in row and not (_is_num(row[name]) and 0 <= row[name] <= 100):
-            raise CoordError("must be a percentage in [0, 100]", file=file,
-                             field=f"{where}.{name}")
-    for name in STATS:
-        v = row.get(name)
-        if name in row and not (isinstance(v, list) and len(v) == 2
-                                and all(_is_num(x) for x in v) and v[1] >= 0):
-            raise CoordError("must be [mean, std] (two numbers, std >= 0)", file=file,
-                             field=f"{where}.{name}")
-    for name in (n for n in ("radius_m", "density_pct") if n in row and not _is_num(row[n])):
-        raise CoordError("must be a number", file=file, field=f"{where}.{name}")
-    if key is not None and key not in row:
-        raise CoordError(f"missing the table's key {key!r}", file=file, field=f"{where}.{key}")
-
-
-def load_paper_tables(path: str | Path = PAPER_TABLES_PATH) -> dict[str, dict[str, Any]]:
-    """Read and validate the paper's tables; the dict mirrors the TOML (``{id: {title, key?,
-    row: [...]}}``, every table gets a ``row`` list)."""
-    file = str(path)
-    try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except OSError as exc:
-        raise CoordError(f"cannot read paper tables: {exc.strerror or exc}", file=file) from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise CoordError(f"invalid TOML: {exc}", file=file) from exc
-    for tid, table in data.items():
-        if not isinstance(table, dict):
-            raise CoordError("must be a table", file=file, field=tid)
-        if not isinstance(table.get("title"), str):
-            raise CoordError("missing or non-string title", file=file, field=f"{tid}.title")
-        key = table.get("key")
-        if key is not None and not isinstance(key, str):
-            raise CoordError("must be a string", file=file, field=f"{tid}.key")
-        rows = table.setdefault("row", [])
-        if not isinstance(rows, list):
-            raise CoordError("must be an array of tables [[...]]", file=file, field=f"{tid}.row")
-        for i, row in enumerate(rows):
-            _check_row(row, f"{tid}.row[{i}]", key, file)
-    return data
 
 
 def method_display(method: str) -> str:
@@ -169,7 +108,7 @@ def _disambiguate(groups: list[dict[str, Any]]) -> None:
 
 
 def _same(a: Any, b: Any) -> bool:
-    if _is_num(a) and _is_num(b):
+    if is_number(a) and is_number(b):
         return math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
     return a == b
 
@@ -194,7 +133,7 @@ def key_value(params: dict[str, Any], key: str | None) -> Any:
 
 
 def _sortable(v: Any) -> tuple[int, float, str]:
-    return (0, float(v), "") if _is_num(v) else (1, 0.0, str(v))
+    return (0, float(v), "") if is_number(v) else (1, 0.0, str(v))
 
 
 def _fmt_tpi(v: float) -> str:
@@ -380,7 +319,7 @@ def markdown_table(table_id: str, groups: list[dict[str, Any]], paper: dict[str,
     lines = []
     for kv, method, prow, group in entries:
         dup = sum(1 for c in cells if c[0] == kv and c[1] == method) > 1
-        line = [f"{kv:g}" if _is_num(kv) else str(kv)] if key else []
+        line = [f"{kv:g}" if is_number(kv) else str(kv)] if key else []
         if show_density:  # from the paper row of the same key value
             dens = [r["density_pct"] for r in rows if "density_pct" in r and _same(r[key], kv)]
             line.append(f"{dens[0]:g}" if dens else "-")

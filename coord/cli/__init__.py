@@ -165,10 +165,10 @@ def _cmd_run(a: argparse.Namespace) -> int:
 def _tables(db: str, experiments: list[str] | None, out: str | None,
             max_runs: int | None = None) -> str:
     from coord import config
-    from coord.analysis import tables
+    from coord.analysis import paper_tables, tables
     from coord.experiments.store.results import ResultStore
 
-    paper = tables.load_paper_tables()
+    paper = paper_tables.load_paper_tables()
     parts = []
     if out and Path(out).exists() and not Path(out).is_dir():
         raise CoordError("exists and is not a directory", file=out, field="--out")
