@@ -138,10 +138,10 @@ def simultaneous(agents) -> None:
         agent.compute_metrics = release(agent, agent.compute_metrics)
 
 
-def code_episode(module, scene: Scene, seed: int, iterations: int, contacts: bool = True,
-                 together: bool = False) -> dict:
-    """One run of the code's scene from `random.seed(seed)` (its only draws); `together`:
-    its robots command simultaneously (`simultaneous`)."""
+def start_run(module, scene: Scene, seed: int, iterations: int, together: bool = False):
+    """The code's scene set up from `random.seed(seed)` (its only draws): (its animation
+    object, stepped with `update_step`, and its agents); `together`: its robots command
+    simultaneously (`simultaneous`)."""
     from autonomous_furniture.dynamical_system_animation import DynamicalSystemAnimation
     from dynamic_obstacle_avoidance.containers import ObstacleContainer
 
@@ -156,12 +156,26 @@ def code_episode(module, scene: Scene, seed: int, iterations: int, contacts: boo
                num_goals=num_goals, anim=False)
     if together:
         simultaneous([a for a in agents if a.object_type != "user" and not a.static])
+    return anim, agents
+
+
+@contextlib.contextmanager
+def quiet():
+    """The code prints every stop and warns of zero norms: both silenced."""
+    with contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        yield
+
+
+def code_episode(module, scene: Scene, seed: int, iterations: int, contacts: bool = True,
+                 together: bool = False) -> dict:
+    """One seeded run of the code's scene (`start_run`) with its verdict and first contact."""
+    anim, agents = start_run(module, scene, seed, iterations, together)
     user = [a for a in agents if a.object_type == "user"]
     start = [float(v) for v in user[0].position] if user else None
     goal = [float(v) for v in user[0]._goal_pose.position] if user else None
     steps, contact, verdict = [], None, "unfinished"
-    with contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the code prints every stop and warns of zero norms
+    with quiet():
         for it in range(iterations):
             t0 = time.perf_counter()
             anim.update_step(it, anim=False)

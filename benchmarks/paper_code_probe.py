@@ -14,15 +14,10 @@ values; one that does not drifts within a few steps. Robots are paired by their 
 from __future__ import annotations
 
 import argparse
-import contextlib
-import io
 import os
-import random
 import sys
 import tempfile
-import warnings
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import paper_code
@@ -37,27 +32,15 @@ SCENARIOS = {"antipodal": ("scenarios/antipodal.toml",
 def code_states(code: Path, name: str, radius: float, mode: int, seed: int, steps: int,
                 together: bool):
     """The code's poses (T + 1, N, 3), the velocities it moved with (T, N, 3), its targets."""
-    from autonomous_furniture.dynamical_system_animation import DynamicalSystemAnimation
-    from dynamic_obstacle_avoidance.containers import ObstacleContainer
-
-    scene = paper_code.SCENES[name]
+    base = paper_code.SCENES[name]
+    scene = paper_code.Scene(base.script, base.dt, radius, base.walls, base.person,
+                             base.bench_case)
     with tempfile.TemporaryDirectory() as tmp:
         module = paper_code.staged_scene(code, scene, {"mode": mode}, Path(tmp))
-        random.seed(seed)
-        np.random.seed(seed)
-        env = ObstacleContainer()
-        made = module.create_environment(SimpleNamespace(r=radius), env, do_walls=False,
-                                         do_person=False)
-        agents = made[0]
-        anim = DynamicalSystemAnimation(it_max=steps, dt_simulation=scene.dt, dt_sleep=0.0)
-        anim.setup(obstacle_environment=env, agent=agents, user_id_list=made[1],
-                   num_goals=made[5], anim=False)
-        if together:
-            paper_code.simultaneous(agents)
+        anim, agents = paper_code.start_run(module, scene, seed, steps, together)
         poses = [[[*a.position, a.orientation] for a in agents]]
         moved = []
-        with contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings():
-            warnings.simplefilter("ignore")
+        with paper_code.quiet():
             for it in range(steps):
                 anim.update_step(it, anim=False)
                 poses.append([[*a.position, a.orientation] for a in agents])

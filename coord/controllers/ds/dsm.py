@@ -28,9 +28,10 @@ from coord.controllers.ds.switches import (
 class DSMConfig(CodeModulation, CodeOutput):
     c_n: float = 1.0  # lambda_n = 1 - c_n / Gamma, ref. [23]
     c_e: float = 1.0  # lambda_e = 1 + c_e / Gamma, ref. [23]
-    # [24][25]'s distance function is not given in the paper; like the public code we use the
-    # buffered Gamma (9) for every method; "plain": Gamma = d + 1, the textbook form of [23];
-    # "public_code": the code's, 1 + (d - b) beyond the buffer and 1.001 on and inside it
+    # [24][25]'s distance function is not given in the paper; our choice is the buffered
+    # Gamma (9) of every method (the public code too shares one Gamma); "plain": Gamma = d + 1,
+    # the textbook form of [23]; "public_code": the code's, 1 + (d - b) beyond the buffer and
+    # 1.001 on and inside it
     distance: Literal["buffer", "plain", "public_code"] = "buffer"
     beta: float = 0.01  # used only with distance = "buffer"
     neighbor_velocity: Literal["none", "full", "approaching_normal", "public_code"] = "none"  # (2)
