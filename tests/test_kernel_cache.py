@@ -53,7 +53,7 @@ def test_editing_an_inlined_equation_recompiles_the_cached_kernel(tmp_path):
 
 def test_the_key_covers_the_kernel_and_the_equations_it_inlines():
     from coord.controllers.ds import kernel
-    from coord.controllers.ds.cache_key import inlined_sources, sources_stamp
+    from coord.sim.cache_key import inlined_sources, sources_stamp
 
     files = inlined_sources(kernel.__name__)
     assert [Path(f).name for f in files] == ["combinations.py", "fields.py", "kernel.py"]

@@ -53,11 +53,21 @@ def transform(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
 
 
 def transform_many(points: np.ndarray, owner: np.ndarray, poses: np.ndarray) -> np.ndarray:
-    """Body-frame points (P, 2), each owned by robot `owner[p]`, to the world frame."""
-    p = poses[owner]
-    c, s = np.cos(p[:, 2]), np.sin(p[:, 2])
-    x, y = points[:, 0], points[:, 1]
-    return np.stack([c * x - s * y + p[:, 0], s * x + c * y + p[:, 1]], axis=1)
+    """Body-frame points (P, 2), each owned by robot `owner[p]`, to the world frame (numpy's
+    cos and sin, once per pose)."""
+    poses = np.asarray(poses, dtype=np.float64)
+    return _transform_many(np.asarray(points, dtype=np.float64), np.asarray(owner),
+                           np.cos(poses[:, 2]), np.sin(poses[:, 2]), poses)
+
+
+@numba.njit(cache=True, nogil=True)
+def _transform_many(points, owner, cos, sin, poses):  # pragma: no cover
+    out = np.empty((points.shape[0], 2))
+    for p in range(points.shape[0]):
+        i, x, y = owner[p], points[p, 0], points[p, 1]
+        out[p, 0] = cos[i] * x - sin[i] * y + poses[i, 0]
+        out[p, 1] = sin[i] * x + cos[i] * y + poses[i, 1]
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -207,11 +217,11 @@ class PolygonSet:
     def world_edges(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Edge endpoints (N, E, 2) of every polygon posed at poses (N, 3)."""
         poses = np.ascontiguousarray(poses, dtype=np.float64)
-        return _pose_points(self.body_a, poses), _pose_points(self.body_b, poses)
+        return pose_points(self.body_a, poses), pose_points(self.body_b, poses)
 
 
 @numba.njit(cache=True, nogil=True)
-def _pose_points(body: np.ndarray, poses: np.ndarray) -> np.ndarray:  # pragma: no cover
+def pose_points(body: np.ndarray, poses: np.ndarray) -> np.ndarray:  # pragma: no cover
     """Points (N, E, 2), E per robot, from body to world frame under poses (N, 3)."""
     out = np.empty_like(body)
     for i in range(body.shape[0]):
@@ -259,10 +269,14 @@ def point_to_polygon(px: float, py: float, ea: np.ndarray, eb: np.ndarray, k: in
         ax, ay, qx, qy = ea[k, e, 0], ea[k, e, 1], eb[k, e, 0], eb[k, e, 1]
         ux, uy = qx - ax, qy - ay
         den = ux * ux + uy * uy
-        t = 0.0
-        if den > _TINY:
-            t = min(max(((px - ax) * ux + (py - ay) * uy) / den, 0.0), 1.0)
-        cx, cy = ax + t * ux, ay + t * uy
+        num = (px - ax) * ux + (py - ay) * uy
+        if den <= _TINY or num <= 0.0:  # t = 0 (a clamped t needs no division)
+            cx, cy = ax, ay
+        elif num >= den:  # t = 1 (a + u, as a + t u rounds it)
+            cx, cy = ax + ux, ay + uy
+        else:
+            t = min(num / den, 1.0)
+            cx, cy = ax + t * ux, ay + t * uy
         d2 = (px - cx) ** 2 + (py - cy) ** 2
         if d2 < best:
             best, bx, by = d2, cx, cy

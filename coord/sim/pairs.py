@@ -17,11 +17,11 @@ def near_pairs(centres: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarra
     if len(centres) < 2:
         return np.empty(0, dtype=np.intp), np.empty(0, dtype=np.intp)
     c = np.ascontiguousarray(centres, dtype=np.float64)
-    return _near_pairs(c, float(reach))
+    return sweep_pairs(c, float(reach))
 
 
 @numba.njit(cache=True, nogil=True)
-def _near_pairs(c, reach):  # pragma: no cover
+def sweep_pairs(c, reach):  # pragma: no cover
     n = c.shape[0]
     order = np.argsort(c[:, 0])
     count = np.zeros(n, np.int64)

@@ -21,13 +21,15 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from coord.sim.cache_key import inlined_sources, sources_stamp
 from coord.sim.geometry import (
     closest_points,
     outward_normal,
     point_to_polygon,
+    pose_points,
     transform,
 )
-from coord.sim.pairs import near_pairs
+from coord.sim.pairs import sweep_pairs
 from coord.sim.world import World
 
 
@@ -43,14 +45,28 @@ class Proximity:
     n_robots: int          # world.n: rows with neighbor >= n_robots are obstacles
 
 
-def sense(world: World) -> Proximity:
+class RowBuffers:
+    """Arrays the robot rows of `sense` are written into, kept from one step to the next and
+    grown when a step has more rows: a step then allocates no row-sized memory (returned to
+    the C heap and mapped again every step, such arrays cost more than the rows themselves
+    at 200 robots). A `Proximity` sensed into them is valid until the next `sense` into them."""
+
+    def __init__(self) -> None:
+        e = np.empty(0)
+        self.arrays = (np.empty(0, np.int64), np.empty(0, np.int64), np.empty(0, np.int64), e,
+                       np.empty((0, 2)), np.empty((0, 2)))
+
+
+def sense(world: World, buffers: RowBuffers | None = None) -> Proximity:
     """All (control point, sensed neighbour) rows at the world's current poses: robots first,
-    then obstacles (walls, then the user)."""
+    then obstacles (walls, then the user); the robot rows in `buffers` when given."""
     pts = world.control_world()
     reach = float(world.sensing_radius.max() + 2 * world.shapes.circumradius.max())
-    pi, pk = near_pairs(world.poses[:, :2], reach)
-    ea, eb = world.shapes.world_edges(world.poses)
-    rows = _rows(pts, world.control_start, pi, pk, ea, eb, world.sensing_radius)
+    out = RowBuffers() if buffers is None else buffers
+    n_rows, out.arrays = _ROBOT_ROWS(pts, world.control_start, np.ascontiguousarray(world.poses),
+                                     reach, world.shapes.body_a, world.shapes.body_b,
+                                     world.sensing_radius, out.arrays)
+    rows = tuple(a[:n_rows] for a in out.arrays)
     if world.n_obstacles:
         more = obstacle_rows(world, pts)
         rows = tuple(np.concatenate([a, b]) for a, b in zip(rows, more))
@@ -125,17 +141,19 @@ def obstacle_point_velocity(world: World, j: int, points: np.ndarray) -> np.ndar
     return np.zeros_like(points)
 
 
-@numba.njit(cache=True, nogil=True)
-def _rows(pts, cstart, pi, pk, ea, eb, r_sen):  # pragma: no cover
+@numba.njit(nogil=True)  # compiled only into the stamped entry point below
+def _rows(pts, cstart, pi, pk, ea, eb, r_sen, out):  # pragma: no cover
+    """The rows written into the arrays `out` (new ones, half again as large, when they are
+    too small); returns the number of rows and the arrays."""
     n_rows = 0
     for q in range(len(pi)):
         n_rows += cstart[pi[q] + 1] - cstart[pi[q]]
-    point = np.empty(n_rows, np.int64)
-    robot = np.empty(n_rows, np.int64)
-    nbr = np.empty(n_rows, np.int64)
-    dist = np.empty(n_rows)
-    closest = np.empty((n_rows, 2))
-    normal = np.empty((n_rows, 2))
+    point, robot, nbr, dist, closest, normal = out
+    if len(point) < n_rows:
+        cap = max(n_rows, len(point) + len(point) // 2)
+        point, robot, nbr = np.empty(cap, np.int64), np.empty(cap, np.int64), np.empty(
+            cap, np.int64)
+        dist, closest, normal = np.empty(cap), np.empty((cap, 2)), np.empty((cap, 2))
     r = 0
     for q in range(len(pi)):
         i, k = pi[q], pk[q]
@@ -150,7 +168,31 @@ def _rows(pts, cstart, pi, pk, ea, eb, r_sen):  # pragma: no cover
             r += 1
         if dmin > r_sen[i]:
             r = r0  # not sensed: drop the pair's rows
-    return point[:r], robot[:r], nbr[:r], dist[:r], closest[:r], normal[:r]
+    return r, (point, robot, nbr, dist, closest, normal)
+
+
+@numba.njit(nogil=True)  # compiled only into the stamped entry point below
+def _robot_rows(pts, cstart, poses, reach, body_a, body_b, r_sen, out):  # pragma: no cover
+    """The robot rows of `sense` into `out` (`_rows`): candidate pairs, posed edges and rows
+    in one call."""
+    if poses.shape[0] < 2:
+        pi = pk = np.empty(0, np.intp)
+    else:
+        pi, pk = sweep_pairs(poses[:, :2].copy(), reach)
+    ea, eb = pose_points(body_a, poses), pose_points(body_b, poses)
+    return _rows(pts, cstart, pi, pk, ea, eb, r_sen, out)
+
+
+def _stamped_entry(stamp: str):
+    """`_robot_rows`' cached entry point; its closure holds `stamp`, a hash of the sources it
+    inlines (`coord.sim.cache_key`), so an edit of any of them recompiles it."""
+
+    @numba.njit(cache=True, nogil=True)
+    def robot_rows(pts, cstart, poses, reach, body_a, body_b, r_sen, out):  # pragma: no cover
+        stamp  # noqa: B018 - a closure variable, so part of numba's cache key
+        return _robot_rows(pts, cstart, poses, reach, body_a, body_b, r_sen, out)
+
+    return robot_rows
 
 
 def point_pairs(prox: Proximity) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
@@ -190,3 +232,6 @@ def user_pairs(world: World) -> tuple[np.ndarray, ...]:
     keep = np.flatnonzero(d <= world.sensing_radius)
     return (keep.astype(np.int64), d[keep], q.closest[keep],
             c + user.radius * normal[keep], normal[keep])
+
+
+_ROBOT_ROWS = _stamped_entry(sources_stamp(inlined_sources(__name__)))

@@ -16,7 +16,7 @@ from coord.controllers.base import Command
 from coord.controllers.ds.fields import rigid_body_wls
 from coord.controllers.ds.kernel import point_velocities
 from coord.controllers.ds.switches import Switches
-from coord.sim.proximity import sense
+from coord.sim.proximity import RowBuffers, sense
 from coord.sim.world import World, limit_acceleration, limit_speed
 
 
@@ -69,6 +69,7 @@ class DSController:
     def __init__(self, cfg):
         self.cfg = cfg
         self.switches: Switches = cfg.switches()
+        self.row_buffers = RowBuffers()  # the sensed rows' arrays, reused every step
         # `control_targets`' cache: the world and the bits of its targets it was taken for
         self._targets_of: World | None = None
         self._targets_bits = b""
@@ -105,7 +106,7 @@ class DSController:
         return self._targets_at
 
     def command(self, world: World, t: float) -> Command:
-        prox = sense(world)
+        prox = sense(world, self.row_buffers)
         xdot, weight = self.point_velocities(world, prox)  # (1)-(14)
         xi = rigid_body_wls(prox.points, world.control_owner, world.poses[:, :2],
                             xdot, weight, world.n)  # (15)-(18)

@@ -14,7 +14,6 @@ import numba
 import numpy as np
 
 from coord.controllers.ds import switches
-from coord.controllers.ds.cache_key import inlined_sources, sources_stamp
 from coord.controllers.ds.combinations import code_velocity, product_modulation
 from coord.controllers.ds.fields import (
     attraction,
@@ -49,6 +48,7 @@ from coord.controllers.ds.switches import (
     REP_SAFETY,
     Switches,
 )
+from coord.sim.cache_key import inlined_sources, sources_stamp
 from coord.sim.proximity import Proximity
 from coord.sim.world import World
 
