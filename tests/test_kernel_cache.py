@@ -1,8 +1,9 @@
-"""The DS kernel's numba cache follows the sources it inlines (`coord/controllers/ds/fields.py`).
+"""The compiled kernels' numba caches follow the sources they inline: the DS kernel's
+(`coord/controllers/ds/fields.py`) and sensing's (`coord/sim/geometry.py`).
 
 numba keys a cached function on its own file only; the kernel inlines the paper's equations
-from another file, so without a key over those sources an edit of an equation would run
-against the old compiled kernel.
+from another file, sensing the point-to-polygon query, so without a key over those sources an
+edit of an equation would run against the old compiled code.
 """
 
 from __future__ import annotations
@@ -29,11 +30,20 @@ xdot, _, _ = point_velocities(world, prox, world.control_targets(), ctrl.switche
 print(repr(float(np.abs(xdot).sum())))
 """
 
+_SENSE_PROBE = """
+import numpy as np
+from coord.sim import scenarios
+from coord.sim.proximity import sense
+sc = scenarios.load({scenario!r}, {{"radius": 0.9}})
+world = scenarios.build(sc, np.random.default_rng(0))
+print(repr(float(sense(world).distance.sum())))
+"""
 
-def _probe(tree: Path) -> float:
+
+def _probe(tree: Path, probe: str = _PROBE) -> float:
     env = {**os.environ, "PYTHONPATH": str(tree), "OPENBLAS_NUM_THREADS": "1"}
     env.pop("NUMBA_CACHE_DIR", None)  # the in-tree cache beside each source
-    code = _PROBE.format(scenario=str(ROOT / "scenarios" / "antipodal.toml"))
+    code = probe.format(scenario=str(ROOT / "scenarios" / "antipodal.toml"))
     out = subprocess.run([sys.executable, "-c", code], cwd=tree, env=env, capture_output=True,
                          text=True, timeout=600, check=True)
     return float(out.stdout.strip().splitlines()[-1])
@@ -48,6 +58,18 @@ def test_editing_an_inlined_equation_recompiles_the_cached_kernel(tmp_path):
     assert old in text
     fields.write_text(text.replace(old, "return 2.0 * (hx - x), 2.0 * (hy - y)"))
     after = _probe(tmp_path)
+    assert after != before
+
+
+def test_editing_the_inlined_distance_query_recompiles_cached_sensing(tmp_path):
+    shutil.copytree(ROOT / "coord", tmp_path / "coord")
+    before = _probe(tmp_path, _SENSE_PROBE)
+    geometry = tmp_path / "coord" / "sim" / "geometry.py"
+    text = geometry.read_text()
+    old = "return np.sqrt(best), bx, by, crossings % 2 == 1"  # point_to_polygon's distance
+    assert old in text
+    geometry.write_text(text.replace(old, "return 2.0 * np.sqrt(best), bx, by, crossings % 2 == 1"))
+    after = _probe(tmp_path, _SENSE_PROBE)
     assert after != before
 
 

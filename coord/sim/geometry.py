@@ -56,12 +56,13 @@ def transform_many(points: np.ndarray, owner: np.ndarray, poses: np.ndarray) -> 
     """Body-frame points (P, 2), each owned by robot `owner[p]`, to the world frame (numpy's
     cos and sin, once per pose)."""
     poses = np.asarray(poses, dtype=np.float64)
-    return _transform_many(np.asarray(points, dtype=np.float64), np.asarray(owner),
+    return transform_points(np.asarray(points, dtype=np.float64), np.asarray(owner),
                            np.cos(poses[:, 2]), np.sin(poses[:, 2]), poses)
 
 
 @numba.njit(cache=True, nogil=True)
-def _transform_many(points, owner, cos, sin, poses):  # pragma: no cover
+def transform_points(points, owner, cos, sin, poses):  # pragma: no cover
+    """`transform_many` given the cos and sin of every pose's angle."""
     out = np.empty((points.shape[0], 2))
     for p in range(points.shape[0]):
         i, x, y = owner[p], points[p, 0], points[p, 1]

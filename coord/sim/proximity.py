@@ -28,6 +28,7 @@ from coord.sim.geometry import (
     point_to_polygon,
     pose_points,
     transform,
+    transform_points,
 )
 from coord.sim.pairs import sweep_pairs
 from coord.sim.world import World
@@ -60,12 +61,12 @@ class RowBuffers:
 def sense(world: World, buffers: RowBuffers | None = None) -> Proximity:
     """All (control point, sensed neighbour) rows at the world's current poses: robots first,
     then obstacles (walls, then the user); the robot rows in `buffers` when given."""
-    pts = world.control_world()
-    reach = float(world.sensing_radius.max() + 2 * world.shapes.circumradius.max())
+    poses = np.ascontiguousarray(world.poses, dtype=np.float64)
     out = RowBuffers() if buffers is None else buffers
-    n_rows, out.arrays = _ROBOT_ROWS(pts, world.control_start, np.ascontiguousarray(world.poses),
-                                     reach, world.shapes.body_a, world.shapes.body_b,
-                                     world.sensing_radius, out.arrays)
+    pts, n_rows, out.arrays = _ROBOT_ROWS(
+        world.control_body, world.control_owner, world.control_start, np.cos(poses[:, 2]),
+        np.sin(poses[:, 2]), poses, world.shapes.body_a, world.shapes.body_b,
+        world.shapes.circumradius, world.sensing_radius, out.arrays)
     rows = tuple(a[:n_rows] for a in out.arrays)
     if world.n_obstacles:
         more = obstacle_rows(world, pts)
@@ -172,15 +173,20 @@ def _rows(pts, cstart, pi, pk, ea, eb, r_sen, out):  # pragma: no cover
 
 
 @numba.njit(nogil=True)  # compiled only into the stamped entry point below
-def _robot_rows(pts, cstart, poses, reach, body_a, body_b, r_sen, out):  # pragma: no cover
-    """The robot rows of `sense` into `out` (`_rows`): candidate pairs, posed edges and rows
-    in one call."""
+def _robot_rows(body, owner, cstart, cos, sin, poses, body_a, body_b, circumradius, r_sen,
+                out):  # pragma: no cover
+    """The control points (`World.control_world`) and the robot rows of `sense` into `out`
+    (`_rows`), in one call: candidate pairs within the reach (the largest sensing radius plus
+    twice the largest circumradius), posed edges, rows."""
+    pts = transform_points(body, owner, cos, sin, poses)
     if poses.shape[0] < 2:
         pi = pk = np.empty(0, np.intp)
     else:
+        reach = r_sen.max() + 2 * circumradius.max()
         pi, pk = sweep_pairs(poses[:, :2].copy(), reach)
     ea, eb = pose_points(body_a, poses), pose_points(body_b, poses)
-    return _rows(pts, cstart, pi, pk, ea, eb, r_sen, out)
+    n_rows, out = _rows(pts, cstart, pi, pk, ea, eb, r_sen, out)
+    return pts, n_rows, out
 
 
 def _stamped_entry(stamp: str):
@@ -188,9 +194,11 @@ def _stamped_entry(stamp: str):
     inlines (`coord.sim.cache_key`), so an edit of any of them recompiles it."""
 
     @numba.njit(cache=True, nogil=True)
-    def robot_rows(pts, cstart, poses, reach, body_a, body_b, r_sen, out):  # pragma: no cover
+    def robot_rows(body, owner, cstart, cos, sin, poses, body_a, body_b, circumradius, r_sen,
+                   out):  # pragma: no cover
         stamp  # noqa: B018 - a closure variable, so part of numba's cache key
-        return _robot_rows(pts, cstart, poses, reach, body_a, body_b, r_sen, out)
+        return _robot_rows(body, owner, cstart, cos, sin, poses, body_a, body_b, circumradius,
+                           r_sen, out)
 
     return robot_rows
 

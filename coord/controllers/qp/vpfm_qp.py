@@ -137,7 +137,7 @@ class VPFMQP(VPFM):
         import solvers
         from solvers.stack import Stack
 
-        prox = sense(world)
+        prox = sense(world, self.row_buffers)
         xdot, weight = self.point_velocities(world, prox)  # (1)-(14)
         h, g = wls_system(prox.points, world.control_owner, world.poses[:, :2], xdot, weight,
                           world.n)  # (15)-(18): the least squares as 0.5 x'(2H)x - (2g)'x
