@@ -15,7 +15,6 @@ from coord.sim.geometry import (
     Polygon,
     PolygonSet,
     candidate_pairs,
-    closest_points,
     control_points,
     density,
     rectangle,
@@ -25,6 +24,7 @@ from coord.sim.geometry import (
     wrap_angle,
 )
 from coord.sim.pairs import near_pairs
+from coord.sim.point_queries import closest_points
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -1,5 +1,5 @@
 """The compiled kernels' numba caches follow the sources they inline: the DS kernel's
-(`coord/controllers/ds/fields.py`) and sensing's (`coord/sim/geometry.py`).
+(`coord/controllers/ds/fields.py`) and sensing's (`coord/sim/point_queries.py`).
 
 numba keys a cached function on its own file only; the kernel inlines the paper's equations
 from another file, sensing the point-to-polygon query, so without a key over those sources an
@@ -64,11 +64,11 @@ def test_editing_an_inlined_equation_recompiles_the_cached_kernel(tmp_path):
 def test_editing_the_inlined_distance_query_recompiles_cached_sensing(tmp_path):
     shutil.copytree(ROOT / "coord", tmp_path / "coord")
     before = _probe(tmp_path, _SENSE_PROBE)
-    geometry = tmp_path / "coord" / "sim" / "geometry.py"
-    text = geometry.read_text()
+    queries = tmp_path / "coord" / "sim" / "point_queries.py"
+    text = queries.read_text()
     old = "return np.sqrt(best), bx, by, crossings % 2 == 1"  # point_to_polygon's distance
     assert old in text
-    geometry.write_text(text.replace(old, "return 2.0 * np.sqrt(best), bx, by, crossings % 2 == 1"))
+    queries.write_text(text.replace(old, "return 2.0 * np.sqrt(best), bx, by, crossings % 2 == 1"))
     after = _probe(tmp_path, _SENSE_PROBE)
     assert after != before
 

@@ -22,15 +22,9 @@ import numba
 import numpy as np
 
 from coord.sim.cache_key import inlined_sources, sources_stamp
-from coord.sim.geometry import (
-    closest_points,
-    outward_normal,
-    point_to_polygon,
-    pose_points,
-    transform,
-    transform_points,
-)
+from coord.sim.geometry import pose_points, transform, transform_points
 from coord.sim.pairs import sweep_pairs
+from coord.sim.point_queries import closest_points, outward_normal, point_to_polygon
 from coord.sim.world import World
 
 
