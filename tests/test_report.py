@@ -8,9 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from coord.analysis.labels import method_display
 from coord.analysis.metrics import aggregate
 from coord.analysis.paper_tables import PAPER_TABLES_PATH, load_paper_tables
-from coord.analysis.tables import group_records, markdown_table, method_display, write_csv
+from coord.analysis.tables import group_records, markdown_table, write_csv
 from coord.errors import CoordError
 from coord.sim.record import episode_metrics
 
@@ -188,14 +189,14 @@ def test_table5_rows_are_the_use_case_of_the_runs_parameters(paper: dict) -> Non
 
 
 def test_a_list_setting_is_labelled_by_its_change_from_the_default():
-    from coord.analysis.tables import _default, _list_change
+    from coord.analysis.labels import config_default, list_change
 
-    default = _default("vpfm_qp", "constraints")
+    default = config_default("vpfm_qp", "constraints")
     assert "robots" in default
     lane = [*default[:3], {"name": "user_lane", "look_ahead": 2.0}, *default[3:]]
-    assert _list_change(lane, default) == "+user_lane(look_ahead=2.0)"
-    assert _list_change([e for e in default if e != "walls"] + ["accel"], default) == \
+    assert list_change(lane, default) == "+user_lane(look_ahead=2.0)"
+    assert list_change([e for e in default if e != "walls"] + ["accel"], default) == \
         "+accel -walls"
-    assert _list_change(list(reversed(default)), default) is None  # order only: full list shown
-    assert _list_change("robots", default) is None
-    assert _default("vpfm_qp", "no_such_key") is None
+    assert list_change(list(reversed(default)), default) is None  # order only: full list shown
+    assert list_change("robots", default) is None
+    assert config_default("vpfm_qp", "no_such_key") is None

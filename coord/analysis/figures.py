@@ -22,8 +22,9 @@ from typing import Any
 import numpy as np
 
 from coord import config
+from coord.analysis.labels import KEY_PARAMS, method_display
 from coord.analysis.metrics import wilson_interval
-from coord.analysis.tables import KEY_PARAMS, key_value, method_display
+from coord.analysis.tables import key_value
 from coord.errors import CoordError
 
 OUTCOME_COLORS = {"converged": "#4c9a2a", "deadlock": "#f0a030", "collision": "#c8372d"}

@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import csv
 import datetime as _dt
-import math
 from collections import Counter
 from pathlib import Path
 from typing import Any
 
+from coord.analysis.labels import KEY_PARAMS, row_label, same_value
 from coord.analysis.metrics import aggregate
 from coord.analysis.paper_tables import RATES, STATS, is_number
 from coord.errors import CoordError
@@ -22,9 +22,6 @@ from coord.experiments.provenance import cpu_name
 from coord.experiments.store.rows import canonical_params, git_revision, package_versions
 from coord.sim.record import OUTCOMES, every_solve_failed
 
-METHOD_NAMES = {"polytopic_vo": "Polytopic-VO", "cbf_mpc": "CBF-MPC", "dsm": "DSM", "vpf": "VPF",
-                "safe_hdsm": "Safe-HDSM", "vpfm": "VPFM", "vpfm_qp": "VPFM-QP"}
-KEY_PARAMS = {"radius_m": "radius", "density_pct": "density"}
 _ROBOT_COLS = ("rcr", "scr", "coll", "dead", *STATS)
 COLUMNS = {"table1": ("scr", "coll", "dead", *STATS), "table2": _ROBOT_COLS, "table3": _ROBOT_COLS}
 HEADERS = {"scr": "SCR [%]", "rcr": "RCR [%]", "coll": "Coll. [%]", "dead": "Dead. [%]",
@@ -37,11 +34,6 @@ CAPTION = ("Cells: ours (paper). Rates in % with 95 % Wilson interval; mean ± s
            " iteration (paper: Python 3.8, Intel i7-13700); n notes episodes with no result"
            " (failed), whose every solver call failed (unsolved), and runs stored with"
            " several seeds.")
-
-
-def method_display(method: str) -> str:
-    """The paper's name of a method (unknown methods keep their name)."""
-    return METHOD_NAMES.get(method, method)
 
 
 def _flat(settings: dict[str, Any]) -> dict[str, Any]:
@@ -105,12 +97,6 @@ def _disambiguate(groups: list[dict[str, Any]]) -> None:
         differ = [k for k in keys if len({canonical_params({"v": f.get(k)}) for f in flats}) > 1]
         for g, f in zip(same, flats):
             g["params"].update({k: f.get(k) for k in differ})
-
-
-def _same(a: Any, b: Any) -> bool:
-    if is_number(a) and is_number(b):
-        return math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
-    return a == b
 
 
 def _setup(params: dict[str, Any]) -> str:
@@ -184,7 +170,7 @@ def _entries(groups: list[dict[str, Any]], rows: list[dict[str, Any]], key: str 
     for prow in [r for r in rows if r["method"] in ours]:  # only the methods we ran
         kv = prow.get(key) if key else None
         hits = [i for i, g in enumerate(groups) if g["method"] == prow["method"]
-                and _same(key_value(g["params"], key), kv)]
+                and same_value(key_value(g["params"], key), kv)]
         used.update(hits)
         found = [groups[i] for i in hits] or [None]
         out += [(kv, prow["method"], prow, g) for g in found]
@@ -193,7 +179,7 @@ def _entries(groups: list[dict[str, Any]], rows: list[dict[str, Any]], key: str 
 
     def rank(item: tuple[int, Any]) -> tuple[Any, ...]:
         i, (kv, method, _, _) = item
-        k_rank = next((j for j, x in enumerate(keyvals) if _same(x, kv)), None)
+        k_rank = next((j for j, x in enumerate(keyvals) if same_value(x, kv)), None)
         k = (0, k_rank) if k_rank is not None else (1, _sortable(kv))
         m = (0, methods.index(method)) if method in methods else (1, method)
         return (k, m, i)
@@ -201,88 +187,6 @@ def _entries(groups: list[dict[str, Any]], rows: list[dict[str, Any]], key: str 
     extra = [(key_value(g["params"], key), g["method"], None, g)
              for i, g in enumerate(groups) if i not in used]
     return [e for _, e in sorted(enumerate(out + extra), key=rank)]
-
-
-def _preset_of(group: dict[str, Any], method: str) -> tuple[str | None, set[str], dict]:
-    """The preset a group ran under, named in its params or recognised in its resolved
-    settings (at least half of the preset's values held): (name, the stored keys it covers,
-    the preset's keys the group departs from -> the group's value)."""
-    from coord import presets
-
-    params, settings = group["params"], group.get("settings") or {}
-    named = params.get(f"{method}.{presets.PRESET_KEY}")
-    candidates = [named] if named in presets.for_method(method) else (
-        [] if named is not None else presets.for_method(method))
-    for name in candidates:
-        ctrl, scen = presets.expand(method, {presets.PRESET_KEY: name})
-        ctrl = presets.strip(ctrl)
-        have_c, have_s = settings.get("config", {}), settings.get("scenario", {})
-        want = {**{f"{method}.{k}": (v, have_c.get(k, params.get(f"{method}.{k}")))
-                   for k, v in ctrl.items()},
-                **{k: (v, have_s.get(k, params.get(k))) for k, v in scen.items()}}
-        held = {k for k, (v, got) in want.items() if _same(got, v)}
-        if name == named or 2 * len(held) >= len(want):
-            return name, held, {k: got for k, (v, got) in want.items() if k not in held}
-    return None, set(), {}
-
-
-def _label(group: dict[str, Any] | None, method: str, key: str | None, dup: bool) -> str:
-    from coord import presets
-
-    name = method_display(method)
-    if not dup or group is None:
-        return name
-    skip = {key, KEY_PARAMS.get(key or "", ""), f"{method}.{presets.PRESET_KEY}"}
-    prefix = f"{method}."  # controller keys: the method is already named
-    preset, held, departs = _preset_of(group, method)  # a preset is named, not its keys
-    skip |= held
-    shown = {**{k: v for k, v in group["params"].items() if k not in skip}, **departs}
-
-    def item(k: str, v: Any) -> str:
-        short = k.removeprefix(prefix)
-        change = _list_change(v, _default(method, short)) if k.startswith(prefix) else None
-        k = short if short not in group["params"] else k  # a scenario key of the same name
-        if change is not None:
-            return f"{k} {change}"
-        return k if v is True else f"{k}=off" if v is None else f"{k}={v}"
-
-    extras = ", ".join(([f"preset={preset}"] if preset else [])
-                       + [item(k, v) for k, v in sorted(shown.items())])
-    return f"{name} ({extras})" if extras else name
-
-
-def _default(method: str, key: str) -> Any:
-    """The default of `method`'s config field `key` (None where it has no such field)."""
-    import dataclasses
-
-    from coord.controllers.base import config_class
-
-    try:
-        fields = {f.name: f for f in dataclasses.fields(config_class(method))}
-    except (KeyError, TypeError, ValueError):
-        return None
-    f = fields.get(key)
-    if f is None or f.default is dataclasses.MISSING:
-        return None
-    return f.default
-
-
-def _list_change(value: Any, default: Any) -> str | None:
-    """A list-valued setting as its change from a list default, e.g. `+user_lane(look_ahead=2)
-    -speed` (None where either is not a list, or only the order differs)."""
-    if not isinstance(value, (list, tuple)) or not isinstance(default, (list, tuple)):
-        return None
-
-    def text(entry: Any) -> str:
-        if isinstance(entry, dict) and "name" in entry:
-            rest = ", ".join(f"{k}={v}" for k, v in sorted(entry.items()) if k != "name")
-            return f"{entry['name']}({rest})" if rest else str(entry["name"])
-        return str(entry)
-
-    now, was = [text(e) for e in value], [text(e) for e in default]
-    added = [f"+{e}" for e in now if e not in was]
-    removed = [f"-{e}" for e in was if e not in now]
-    return " ".join(added + removed) or None
 
 
 def _footer(groups: list[dict[str, Any]], date: str | None) -> str:
@@ -321,10 +225,10 @@ def markdown_table(table_id: str, groups: list[dict[str, Any]], paper: dict[str,
         dup = sum(1 for c in cells if c[0] == kv and c[1] == method) > 1
         line = [f"{kv:g}" if is_number(kv) else str(kv)] if key else []
         if show_density:  # from the paper row of the same key value
-            dens = [r["density_pct"] for r in rows if "density_pct" in r and _same(r[key], kv)]
+            dens = [r["density_pct"] for r in rows if "density_pct" in r and same_value(r[key], kv)]
             line.append(f"{dens[0]:g}" if dens else "-")
         agg = group["agg"] if group else None
-        line += [_label(group, method, key, dup), _n_cell(agg)]
+        line += [row_label(group, method, key, dup), _n_cell(agg)]
         if timeouts:
             line.append(str(agg.get("n_timeout", 0)) if agg else "0")
         line += [f"{_ours(c, agg)} ({_paper(c, prow)})" for c in cols]
