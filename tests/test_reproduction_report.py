@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from coord import cli
-from coord.analysis import figures, tables
+from coord.analysis import figures, labels, tables
 from coord.analysis.reproduction import BEGIN, END, header, splice
 from coord.experiments.store.results import ResultStore
 from coord.sim.record import episode_metrics
@@ -80,12 +80,12 @@ def test_splice_replaces_only_the_generated_section():
 
 def test_config_tags_and_paired_seeds():
     key = "radius_m"
-    assert figures.config_tag({"radius": 0.4}, key) == "paper eqs"
-    assert figures.config_tag({"radius": 0.4, "accel_max": 10.0, "alpha_max": 10.0},
+    assert labels.config_tag({"radius": 0.4}, key) == "paper eqs"
+    assert labels.config_tag({"radius": 0.4, "accel_max": 10.0, "alpha_max": 10.0},
                               key) == "accel 10"
     code = {"accel_max": 10.0, "alpha_max": 10.0, "vpf.code_output_filter": True,
             "vpf.stop_when_converged": True, "vpf.repulsion_from": "nearest"}
-    assert figures.config_tag(code, key) == "public code"
+    assert labels.config_tag(code, key) == "public code"
     conv = [{"outcome": "converged", "seed": s} for s in range(30)]
     other = [{"outcome": "converged" if s % 2 else "deadlock", "seed": s} for s in range(30)]
     few = [{"outcome": "converged", "seed": 1}]
@@ -138,9 +138,9 @@ def test_variants_get_their_own_figures_beside_the_papers_configuration(tmp_path
     assert cli.main(["report", "--db", str(db), "--out", str(out)]) == 0
     groups = tables.group_records(ResultStore(db, create=False).records(table="table1"))
     sets = figures.figure_sets(groups, "radius_m")
-    main = {(g["method"], figures.config_tag(g["params"], "radius_m")) for g in sets[""]}
+    main = {(g["method"], labels.config_tag(g["params"], "radius_m")) for g in sets[""]}
     assert main == {("vpfm", "paper eqs"), ("vpf", "paper eqs")}  # the accel variant is out
-    variants = {(g["method"], figures.config_tag(g["params"], "radius_m"))
+    variants = {(g["method"], labels.config_tag(g["params"], "radius_m"))
                 for g in sets[figures.VARIANTS]}
     assert variants == {("vpfm", "paper eqs"), ("vpfm", "accel 10")}  # beside its reference
     for name in figures.FIGURES:

@@ -14,7 +14,6 @@ then the variants beside it (`figure_sets`).
 
 from __future__ import annotations
 
-import math
 import textwrap
 from pathlib import Path
 from typing import Any
@@ -22,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from coord import config
-from coord.analysis.labels import KEY_PARAMS, method_display
+from coord.analysis.labels import config_tag, key_param, same_value, short_label
 from coord.analysis.metrics import wilson_interval
 from coord.analysis.tables import key_value
 from coord.errors import CoordError
@@ -30,49 +29,6 @@ from coord.errors import CoordError
 OUTCOME_COLORS = {"converged": "#4c9a2a", "deadlock": "#f0a030", "collision": "#c8372d"}
 PAIRED_MIN_SCR = 0.5  # configurations converging in fewer than half of their runs stay out of
 # the paired comparison, and so do those with fewer runs than the panel's largest count
-
-
-def key_param(key: str | None) -> str | None:
-    """The params name of a paper table's key (``radius_m`` -> ``radius``)."""
-    return KEY_PARAMS.get(key, key) if key else None
-
-
-def config_tag(params: dict[str, Any], key: str | None) -> str:
-    """A short name of a configuration: what differs from the paper's equations."""
-    skip = {key, key_param(key)}
-    extras = {k: v for k, v in params.items() if k not in skip}
-    opts = {k.split(".", 1)[1] for k in extras if "." in k}
-    scen = {k: v for k, v in extras.items() if "." not in k}
-    parts = []
-    if {"code_output_filter", "stop_when_converged"} <= opts:
-        parts.append("public code")
-        scen = {k: v for k, v in scen.items() if k not in ("accel_max", "alpha_max")}
-    elif opts & {"radial_basis", "combine", "repulsion_from", "no_tail_effect"}:
-        parts.append("code field")
-    elif opts:
-        parts += [_setting(k.split(".", 1)[1], v) for k, v in sorted(extras.items()) if "." in k]
-    if "accel_max" in scen:
-        parts.append(f"accel {scen.pop('accel_max'):g}")
-        scen.pop("alpha_max", None)
-    if "start_assignment" in scen:
-        parts.append(f"{scen.pop('start_assignment')} swaps")
-    parts += [_setting(k, v) for k, v in sorted(scen.items())]
-    return ", ".join(parts) if parts else "paper eqs"
-
-
-def _setting(key: str, value: Any) -> str:
-    if value is True:
-        return key
-    if value is False:
-        return f"-{key}"
-    return f"{key}={value:g}" if isinstance(value, float) else f"{key}={value}"
-
-
-def label(group: dict[str, Any], key: str | None) -> str:
-    """``VPFM`` or ``VPFM (accel 10)``."""
-    tag = config_tag(group["params"], key)
-    name = method_display(group["method"])
-    return name if tag == "paper eqs" else f"{name} ({tag})"
 
 
 def by_key(groups: list[dict[str, Any]], key: str | None,
@@ -94,17 +50,11 @@ def by_key(groups: list[dict[str, Any]], key: str | None,
             for v in values]
 
 
-def _same_key(a: Any, b: Any) -> bool:
-    if isinstance(a, (int, float)) and isinstance(b, (int, float)):
-        return math.isclose(a, b)
-    return a == b
-
-
 def paper_row(paper_rows: list[dict[str, Any]], method: str, key: str | None,
               value: Any) -> dict[str, Any] | None:
     for row in paper_rows:
         if row["method"] == method and (key is None or (
-                value is not None and _same_key(row[key], value))):
+                value is not None and same_value(row[key], value))):
             return row
     return None
 
@@ -168,7 +118,7 @@ def _panel_title(key: str | None, value: Any, paper_rows: list[dict[str, Any]]) 
     if key is None:
         return ""
     dens = [r.get("density_pct") for r in paper_rows if value is not None
-            and _same_key(r[key], value) and "density_pct" in r]
+            and same_value(r[key], value) and "density_pct" in r]
     shown = f"{value:g}" if isinstance(value, (int, float)) else str(value).replace("_", " ")
     return f"{key_param(key)} = {shown}" + (f" (density {dens[0]:g} %)" if dens else "")
 
@@ -209,7 +159,7 @@ def outcomes_figure(groups: list[dict[str, Any]], table: dict[str, Any], path: P
                     ax.plot(min(top, 1.0), y + 0.38, marker, color=OUTCOME_COLORS[name],
                             mec="k", ms=6, label=None if text in shown else text)
                     shown.add(text)
-        ax.set_yticks(range(len(gs)), [f"{_short(label(g, key))} (n={len(g['records'])})"
+        ax.set_yticks(range(len(gs)), [f"{_short(short_label(g, key))} (n={len(g['records'])})"
                                        for g in reversed(gs)], fontsize=7)
         ax.set_xlim(0, 1.05)
         ax.set_ylim(-0.6, len(gs) - 0.4)
@@ -257,7 +207,7 @@ def spread_figure(groups: list[dict[str, Any]], table: dict[str, Any], path: Pat
     fig, axes = plt.subplots(len(panels), 3, squeeze=False,
                              figsize=(3 * (1.2 + 0.42 * width), 4.4 * len(panels)))
     for row_axes, (value, gs) in zip(axes, panels):
-        labels = [label(g, key) for g in gs]
+        labels = [short_label(g, key) for g in gs]
         prows = [paper_row(rows, g["method"], key, value) for g in gs]
         t = [converged_values(g["records"], "t_conv_s") for g in gs]
         _boxes(row_axes[0], t, labels, [p.get("t_conv") if p else None for p in prows],
@@ -268,7 +218,7 @@ def spread_figure(groups: list[dict[str, Any]], table: dict[str, Any], path: Pat
         seeds, chosen = paired_seeds(gs)
         dc = [[100 * x for x in converged_values(g["records"], "dist_ratio", seeds)]
               for g in chosen]
-        _boxes(row_axes[2], dc, [label(g, key) for g in chosen],
+        _boxes(row_axes[2], dc, [short_label(g, key) for g in chosen],
                [pd[gs.index(g)] for g in chosen], "distance ratio [%]")
         title = _panel_title(key, value, rows)
         row_axes[0].set_title(f"{title}\nconverged runs", fontsize=8)
@@ -303,7 +253,7 @@ def tpi_figure(groups: list[dict[str, Any]], table: dict[str, Any], path: Path) 
                        label=None if marked else "paper (i7-13700)")
                 marked = True
         ax.set_yscale("log")
-        ax.set_xticks(range(len(gs)), [label(g, key) for g in gs], rotation=60, ha="right",
+        ax.set_xticks(range(len(gs)), [short_label(g, key) for g in gs], rotation=60, ha="right",
                       fontsize=7)
         ax.set_title(_panel_title(key, value, rows), fontsize=9)
         ax.grid(axis="y", which="major", alpha=0.3)

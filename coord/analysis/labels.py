@@ -106,3 +106,46 @@ def list_change(value: Any, default: Any) -> str | None:
     added = [f"+{e}" for e in now if e not in was]
     removed = [f"-{e}" for e in was if e not in now]
     return " ".join(added + removed) or None
+
+
+def key_param(key: str | None) -> str | None:
+    """The params name of a paper table's key (``radius_m`` -> ``radius``)."""
+    return KEY_PARAMS.get(key, key) if key else None
+
+
+def config_tag(params: dict[str, Any], key: str | None) -> str:
+    """A short name of a configuration: what differs from the paper's equations."""
+    skip = {key, key_param(key)}
+    extras = {k: v for k, v in params.items() if k not in skip}
+    opts = {k.split(".", 1)[1] for k in extras if "." in k}
+    scen = {k: v for k, v in extras.items() if "." not in k}
+    parts = []
+    if {"code_output_filter", "stop_when_converged"} <= opts:
+        parts.append("public code")
+        scen = {k: v for k, v in scen.items() if k not in ("accel_max", "alpha_max")}
+    elif opts & {"radial_basis", "combine", "repulsion_from", "no_tail_effect"}:
+        parts.append("code field")
+    elif opts:
+        parts += [_setting(k.split(".", 1)[1], v) for k, v in sorted(extras.items()) if "." in k]
+    if "accel_max" in scen:
+        parts.append(f"accel {scen.pop('accel_max'):g}")
+        scen.pop("alpha_max", None)
+    if "start_assignment" in scen:
+        parts.append(f"{scen.pop('start_assignment')} swaps")
+    parts += [_setting(k, v) for k, v in sorted(scen.items())]
+    return ", ".join(parts) if parts else "paper eqs"
+
+
+def _setting(key: str, value: Any) -> str:
+    if value is True:
+        return key
+    if value is False:
+        return f"-{key}"
+    return f"{key}={value:g}" if isinstance(value, float) else f"{key}={value}"
+
+
+def short_label(group: dict[str, Any], key: str | None) -> str:
+    """A figure's name of a configuration: ``VPFM`` or ``VPFM (accel 10)``."""
+    tag = config_tag(group["params"], key)
+    name = method_display(group["method"])
+    return name if tag == "paper eqs" else f"{name} ({tag})"
