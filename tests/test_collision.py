@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import shapely
 
-from coord.sim.collision import TOUCH_TOL, CollisionWorld, Contact, convex_pieces
+from coord.sim.collision import TOUCH_TOL, CollisionWorld, Contact
+from coord.sim.convex_pieces import convex_pieces
 from coord.sim.geometry import Polygon, rectangle, regular_polygon
 
 TOL = 1e-6

@@ -48,6 +48,7 @@ import numpy as np
 import shapely
 
 from coord.sim import clearance
+from coord.sim.convex_pieces import ccw_vertices, convex_pieces, triangles
 from coord.sim.geometry import Polygon, transform
 
 TOUCH_TOL = 1e-12  # a pair at most this far apart collides
@@ -63,44 +64,6 @@ class Contact(NamedTuple):
     a: int
     b: int
     kind: Kind
-
-
-def triangles(poly: shapely.Polygon) -> list[shapely.Polygon]:
-    """Constrained Delaunay triangles of a simple polygon (those inside it)."""
-    tris = shapely.get_parts(shapely.constrained_delaunay_triangles(poly))
-    return [t for t in tris if poly.contains(t.representative_point())]
-
-
-def convex_pieces(poly: shapely.Polygon) -> list[np.ndarray]:
-    """Convex pieces (CCW vertices, (M, 2) each) whose union is the simple polygon `poly`."""
-    hull = poly.convex_hull
-    if hull.area - poly.area <= 1e-12 * hull.area:
-        return [_ccw(hull)]
-    pieces, a = triangles(poly), 0
-    corners = [set(p.exterior.coords) for p in pieces]
-    while a < len(pieces):  # grow piece a by neighbours while it stays convex, then move on
-        for b in range(a + 1, len(pieces)):
-            shared = len(corners[a] & corners[b]) > 1  # a common edge is possible
-            union = _convex_union(pieces[a], pieces[b]) if shared else None
-            if union is not None:
-                pieces[a], corners[a] = union, corners[a] | corners[b]
-                del pieces[b], corners[b]
-                break
-        else:
-            a += 1
-    return [_ccw(p) for p in pieces]
-
-
-def _convex_union(p: shapely.Polygon, q: shapely.Polygon) -> shapely.Polygon | None:
-    """The union of two pieces, if it is one convex polygon."""
-    union = p.union(q)
-    hull = union.convex_hull
-    convex = union.geom_type == "Polygon" and hull.area - union.area <= 1e-9 * hull.area
-    return hull if convex else None
-
-
-def _ccw(p: shapely.Polygon) -> np.ndarray:
-    return np.asarray(shapely.orient_polygons(p).exterior.coords)[:-1]
 
 
 def _prism(v: np.ndarray, half_height: float) -> fcl.Convex:
@@ -150,7 +113,7 @@ class CollisionWorld:
         h = max([1.0, 2.0 * (user_radius or 0.0)] + [_diameter(r.vertices) for r in robots]
                 + [_diameter(v) for parts in wall_parts for v in parts])  # one for all prisms
         self._owner: dict[int, tuple[Kind, int]] = {}
-        self._proxy = [self._object(_prism(_ccw(s.convex_hull.buffer(_PAD, join_style="mitre")),
+        self._proxy = [self._object(_prism(ccw_vertices(s.convex_hull.buffer(_PAD, join_style="mitre")),
                                            0.05 * _diameter(r.vertices)), "robot", i)
                        for i, (r, s) in enumerate(zip(robots, shapes))]
         self._robots = fcl.DynamicAABBTreeCollisionManager()

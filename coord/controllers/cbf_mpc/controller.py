@@ -42,7 +42,7 @@ from coord.controllers.cbf_mpc.nlp import CBFMPCConfig, cached_problem, rhs_term
 from coord.controllers.cbf_mpc.pool import SolvePool, run_attempts, worker_count
 from coord.controllers.cbf_mpc.sensing import Sensing
 from coord.errors import CoordError
-from coord.sim.collision import convex_pieces
+from coord.sim.convex_pieces import convex_pieces
 from coord.sim.geometry import wrap_angle
 from coord.sim.world import World
 
