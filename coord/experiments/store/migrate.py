@@ -32,7 +32,8 @@ from typing import Any
 from coord.errors import CoordError
 from coord.experiments.episodes import Job, Resolver, Task
 from coord.experiments.executors.task import DEFAULT_TIMEOUT_S
-from coord.experiments.store.results import BUSY_TIMEOUT_S, ResultStore, stale_claim
+from coord.experiments.store.locking import BUSY_TIMEOUT_S, stale_claim
+from coord.experiments.store.results import ResultStore
 from coord.experiments.store.rows import (
     CLAIMS,
     INDEX,

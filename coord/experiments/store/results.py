@@ -22,13 +22,20 @@ import os
 import socket
 import sqlite3
 import time
-from collections.abc import Callable, Iterable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from types import TracebackType
 from typing import TYPE_CHECKING, Any, TypeVar
 
 from coord.errors import CoordError
+from coord.experiments.store.locking import (
+    BUSY_GIVE_UP_S,
+    BUSY_TIMEOUT_S,
+    busy,
+    cannot_write,
+    immediate,
+    stale_claim,
+)
 from coord.experiments.store.rows import (
     CLAIMS,
     COLUMNS,
@@ -49,48 +56,7 @@ from coord.experiments.store.rows import (
 if TYPE_CHECKING:
     from typing_extensions import Self
 
-BUSY_TIMEOUT_S = 60.0     # one attempt's wait for a lock held by another process
-BUSY_GIVE_UP_S = 3600.0   # then the write is retried until this much time has passed
 T = TypeVar("T")
-
-
-@contextmanager
-def immediate(conn: sqlite3.Connection) -> Iterator[sqlite3.Connection]:
-    """A write transaction taken at once (BEGIN IMMEDIATE); what the block does not commit is
-    rolled back."""
-    conn.execute("BEGIN IMMEDIATE")
-    try:
-        yield conn
-    finally:
-        if conn.in_transaction:
-            conn.rollback()
-
-
-def _cannot_write(exc: sqlite3.OperationalError) -> bool:
-    text = str(exc).lower()
-    return "unable to open" in text or "readonly" in text or "read-only" in text
-
-
-def _busy(exc: sqlite3.OperationalError) -> bool:
-    text = str(exc).lower()
-    return "locked" in text or "busy" in text
-
-
-def stale_claim(row: tuple[Any, ...], stale_after_s: float) -> bool:
-    """Whether a claim (owner, host, pid, claimed_at) is stale: its process is gone (same
-    host) or it is older than `stale_after_s`."""
-    _, host, pid, at = row
-    if time.time() - at > stale_after_s:
-        return True
-    if host != socket.gethostname():
-        return False
-    try:
-        os.kill(int(pid), 0)
-    except ProcessLookupError:
-        return True
-    except PermissionError:
-        return False
-    return False
 
 
 class ResultStore:
@@ -119,7 +85,7 @@ class ResultStore:
             try:
                 self._init_schema()
             except sqlite3.OperationalError as exc:
-                if create or writable or not _cannot_write(exc):
+                if create or writable or not cannot_write(exc):
                     raise
                 self._open_read_only()  # a reader of a store in a read-only place
             if writable:
@@ -144,7 +110,7 @@ class ResultStore:
                 return
             except sqlite3.OperationalError as exc:
                 self._conn.close()
-                if not _cannot_write(exc) or query.endswith("immutable=1"):
+                if not cannot_write(exc) or query.endswith("immutable=1"):
                     raise
 
     def _init_schema(self) -> None:
@@ -180,7 +146,7 @@ class ResultStore:
             try:
                 return fn()
             except sqlite3.OperationalError as exc:
-                if not _busy(exc):
+                if not busy(exc):
                     raise CoordError(f"cannot write the results database: {exc}",
                                      file=str(self.path)) from exc
                 if time.monotonic() - start > BUSY_GIVE_UP_S:
