@@ -295,3 +295,18 @@ def test_user_lane_leaves_out_points_beyond_the_sensing_radius():
     keep, d = _lane_points(w)
     assert keep == {tuple(np.round(q, 9)) for q in beside if q[1] - 0.25 <= 0.3}
     assert len(keep) == 2 and np.allclose(d, 0.125)
+
+
+def test_a_user_path_replaces_the_seeded_start_and_goal():
+    """`user_path` (e.g. the paper's code's draws) fixes where the user starts and walks to,
+    whatever the seed; without it the seed draws them; a path outside the room is refused."""
+    fixed = scenarios.load(CLEAR, {"user_path": [[-3.75, 0.9], [3.75, -0.67]]})
+    for seed in (0, 1):
+        w = scenarios.build(fixed, np.random.default_rng(seed))
+        assert w.user.position.tolist() == [-3.75, 0.9]
+        assert w.user_goal.tolist() == [3.75, -0.67]
+    drawn = [scenarios.build(scenarios.load(CLEAR, {}), np.random.default_rng(s)).user.position
+             for s in (0, 1)]
+    assert drawn[0].tolist() != drawn[1].tolist()
+    with pytest.raises(CoordError, match="user_path: the user's path leaves the room"):
+        scenarios.load(CLEAR, {"user_path": [[-4.4, 0.0], [3.75, 0.0]]})

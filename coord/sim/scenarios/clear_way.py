@@ -17,6 +17,7 @@ from typing import Literal
 import numpy as np
 import shapely
 
+from coord.config import option
 from coord.sim.attractors import AttractorConfig, DynamicAttractors, UserWalk
 from coord.sim.scenarios.common import Common, family, make_world, positive
 from coord.sim.scenarios.rooms import furniture, pose_problems, room_problems, room_walls
@@ -49,6 +50,10 @@ class ClearWay(Common):
     wall_clearance: float
     avoid_side: Literal["offset", "room"]    # `AttractorConfig.side_rule`
     regroup_when: Literal["goal", "piece"]   # `AttractorConfig.regroup_when`
+    # the user's start and goal [[x, y], [x, y]] in place of the seeded draws (e.g. the paper's
+    # public code's, to run coord beside it on the same inputs); "drawn": the seeded draws
+    user_path: tuple[tuple[float, float], tuple[float, float]] | Literal["drawn"] = option(
+        "drawn")
 
     def check(self) -> Iterator[tuple[str, str]]:
         yield from super().check()
@@ -68,6 +73,10 @@ class ClearWay(Common):
             if any(not lo + r <= v <= hi - r for v in values):
                 yield name, (f"the user's path leaves the room: {list(values)} not within "
                              f"[{lo + r:g}, {hi - r:g}] (room {list(self.room)}, radius {r:g})")
+        if self.user_path != "drawn" and any(
+                not (x0 + r <= x <= x1 - r and y0 + r <= y <= y1 - r) for x, y in self.user_path):
+            yield "user_path", (f"the user's path leaves the room: {[list(p) for p in self.user_path]}"
+                                f" (room {list(self.room)}, radius {r:g})")
         if self.user_y[0] > self.user_y[1]:
             yield "user_y", f"need lo <= hi, got {list(self.user_y)}"
         if abs(self.user_x[1] - self.user_x[0]) < 1e-9:
@@ -105,14 +114,18 @@ class ClearWay(Common):
                                regroup_when=self.regroup_when)
 
     def build(self, rng: np.random.Generator) -> World:
-        """The initial world; draws: the side, then the start y, then the goal y."""
+        """The initial world; draws (without a `user_path`): the side, then the start y, then
+        the goal y."""
         polygons, parking = self.layout()
-        left = rng.random() < 0.5 if self.user_side == "random" else self.user_side == "left"
-        ys = rng.uniform(*self.user_y, size=2)
-        xs = (min(self.user_x), max(self.user_x))
-        if not left:
-            xs = xs[::-1]
-        start, goal = np.array([xs[0], ys[0]]), np.array([xs[1], ys[1]])
+        if self.user_path == "drawn":
+            left = rng.random() < 0.5 if self.user_side == "random" else self.user_side == "left"
+            ys = rng.uniform(*self.user_y, size=2)
+            xs = (min(self.user_x), max(self.user_x))
+            if not left:
+                xs = xs[::-1]
+            start, goal = np.array([xs[0], ys[0]]), np.array([xs[1], ys[1]])
+        else:
+            start, goal = (np.array(p, float) for p in self.user_path)
         world = make_world(self, polygons, parking, parking.copy(), self.v_max)
         add_user(world, self, start, goal)
         return world

@@ -1,0 +1,100 @@
+"""coord run on the inputs of recorded runs of the paper's code: Table IV's scene, paired.
+
+    python benchmarks/paper_code_beside.py CODE_RUNS.jsonl [--out OURS.jsonl] \\
+        [--experiment scenarios/paper/table4_public_code.toml] [--code-tables]
+
+CODE_RUNS.jsonl holds the lines `python benchmarks/paper_code.py --code CHECKOUT runs
+clear_way --set "static attractor=1"` wrote: per seed the user's start and goal the code drew,
+its verdict and first contact. For each, coord runs the experiment's method and settings (its
+grid's first value of every key but `attractors`, which follows the code's `static attractor`)
+with `user_path` set to the code's start and goal; `--code-tables`: the code's tables, 0.65 m
+wide, in place of the paper's 0.6 m. Printed: per seed both outcomes and first contacts, then
+the collision counts with their Wilson 95 % intervals and the discordant pairs with the exact
+two-sided sign test on them (McNemar's exact test).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import tomllib
+from pathlib import Path
+
+from coord import api
+from coord.analysis.metrics import wilson_interval
+
+ROOT = Path(__file__).resolve().parents[1]
+CODE_TABLE_WIDTH = 0.65  # the code's clear-way tables, 0.65 x 0.55 (the paper: 0.6 x 0.55)
+
+
+def settings(experiment: Path, static: bool, code_tables: bool) -> tuple[Path, str, dict]:
+    """(scenario file, method, keys) of the experiment for one attractor type."""
+    exp = tomllib.loads(experiment.read_text())
+    method = exp["methods"][0]
+    keys = {k: v[0] for k, v in exp.get("grid", {}).items() if k != "attractors"}
+    keys.update(exp.get("method_params", {}).get(method, {}))
+    keys["attractors"] = "static" if static else "dynamic"
+    scenario = (experiment.parent / exp["scenario"]).resolve()
+    if code_tables:
+        pieces = tomllib.loads(scenario.read_text())["pieces"]
+        keys["pieces"] = [[CODE_TABLE_WIDTH if w == 0.6 else w, *rest] for w, *rest in pieces]
+    return scenario, method, keys
+
+
+def ours(scenario: Path, method: str, keys: dict, row: dict) -> dict:
+    sc = api.load_scenario(scenario)
+    ep = api.run_episode(sc, method, row["seed"], user_path=[row["user_start"], row["user_goal"]],
+                         **keys)
+    contact = None
+    if ep.contact is not None:
+        kind, a, b = ep.contact
+        contact = {"kind": kind, "robot": a, "other": b}
+    return {"seed": row["seed"], "outcome": ep.record["outcome"],
+            "t_end": round(ep.record["steps"] * sc.dt, 6), "contact": contact}
+
+
+def sign_test(b: int, c: int) -> float:
+    """Two-sided exact p of b against c discordant pairs (binomial, p = 1/2)."""
+    n, k = b + c, min(b, c)
+    if n == 0:
+        return 1.0
+    return min(1.0, 2 * sum(math.comb(n, i) for i in range(k + 1)) / 2 ** n)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("code_runs", type=Path)
+    p.add_argument("--experiment", type=Path,
+                   default=ROOT / "scenarios" / "paper" / "table4_public_code.toml")
+    p.add_argument("--code-tables", action="store_true")
+    p.add_argument("--out", type=Path)
+    a = p.parse_args()
+    rows = [json.loads(x) for x in a.code_runs.read_text().splitlines() if x.strip()]
+    rows.sort(key=lambda r: r["seed"])
+    pairs = []
+    for row in rows:
+        static = bool(row["set"].get("static attractor", 0))
+        ep = ours(*settings(a.experiment, static, a.code_tables), row)
+        pairs.append((row, ep))
+        print(f"seed {row['seed']:3d}  code {row['outcome']:<10} {row['contact'] or ''}"
+              f"  coord {ep['outcome']:<10} {ep['contact'] or ''} at {ep['t_end']:g} s",
+              flush=True)
+        if a.out:
+            with a.out.open("a") as f:
+                f.write(json.dumps({**ep, "code_outcome": row["outcome"]}) + "\n")
+    code = [r["outcome"] == "collision" for r, _ in pairs]
+    mine = [e["outcome"] == "collision" for _, e in pairs]
+    n = len(pairs)
+    for name, hits in (("code", code), ("coord", mine)):
+        lo, hi = wilson_interval(sum(hits), n)
+        print(f"{name}: {sum(hits)} of {n} collide ({100 * sum(hits) / n:.0f} %, "
+              f"95 % {100 * lo:.0f}-{100 * hi:.0f} %)")
+    only_code = sum(c and not m for c, m in zip(code, mine))
+    only_ours = sum(m and not c for c, m in zip(code, mine))
+    print(f"both {sum(c and m for c, m in zip(code, mine))}, only the code {only_code}, only "
+          f"coord {only_ours}: exact sign test p = {sign_test(only_code, only_ours):.3f}")
+
+
+if __name__ == "__main__":
+    main()
