@@ -18,8 +18,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import tomllib
 from pathlib import Path
+
+import tomllib
 
 from coord import api
 from coord.analysis.metrics import wilson_interval
