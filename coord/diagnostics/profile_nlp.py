@@ -24,6 +24,10 @@ from coord.sim import scenarios
 
 DENSE_SLOTS = 3
 REFERENCE = {"ipopt.tol": 1e-8, "ipopt.acceptable_iter": 0, "ipopt.max_iter": 1000}
+# hpipm's options for a real-time iteration whose QP stops at looser residuals (stationarity,
+# equality, inequality, complementarity) than its speed mode's defaults
+RTI_LOOSE = {"iter_max": 50, "mode": "speed", "res_g_max": 1e-1, "res_b_max": 1e-2,
+             "res_d_max": 1e-2, "res_m_max": 1e-2}
 # (row name, nlp_solver, solver_options)
 VARIANTS: tuple[tuple[str, str, dict[str, Any]], ...] = (
     ("ipopt", "ipopt", {}),
@@ -31,6 +35,7 @@ VARIANTS: tuple[tuple[str, str, dict[str, Any]], ...] = (
     ("sqp", "sqp", {}),  # hpipm
     ("sqp-qrqp", "sqp", {"qpsol": "qrqp"}),
     ("rti", "rti", {}),  # one full SQP step from the shifted guess (`backends/rti.py`)
+    ("rti-loose", "rti", {"qpsol_options": {"hpipm": RTI_LOOSE}}),  # its QP to looser residuals
 )
 # the rows run by default: sqp-qrqp (dense active set) took 1.8 s per NLP here, minutes for
 # the set; ask for it with --backend sqp-qrqp
@@ -107,6 +112,7 @@ def profile(variants: list[str] | None = None, steps: int = 60, stride: int = 6,
             "failures": sum(not o.ok for o, _ in outs),
             "reference_failures": sum(not r.ok for r, _ in ref),
             "max_dev": max(every) if every else None,
+            "median_dev": float(np.median(every)) if every else None,
             "max_dev_sparse": max(dev["sparse"]) if dev["sparse"] else None,
             "max_dev_dense": max(dev["dense"]) if dev["dense"] else None,
             "statuses": _counts(o.status for o, _ in outs)}
@@ -121,14 +127,15 @@ def _counts(items) -> dict[str, int]:
 
 def format_rows(rows: list[dict[str, Any]]) -> str:
     head = (f"{'backend':<15}{'problems':>9}{'build s':>9}{'median ms':>11}{'p95 ms':>9}"
-            f"{'mean ms':>9}{'iters':>7}{'fail':>6}{'max dev':>10}")
+            f"{'mean ms':>9}{'iters':>7}{'fail':>6}{'max dev':>10}{'median dev':>11}")
     lines = [head]
     for r in rows:
         dev = "-" if r["max_dev"] is None else f"{r['max_dev']:.1e}"
+        mid = "-" if r.get("median_dev") is None else f"{r['median_dev']:.1e}"
         lines.append(f"{r['backend']:<15}{r['problems']:>9}{r['build_s']:>9.2f}"
                      f"{1e3 * r['solve_median_s']:>11.2f}{1e3 * r['solve_p95_s']:>9.2f}"
                      f"{1e3 * r['solve_mean_s']:>9.2f}{r['iterations_median']:>7.0f}"
-                     f"{r['failures']:>6}{dev:>10}")
+                     f"{r['failures']:>6}{dev:>10}{mid:>11}")
     if rows:
         lines.append(f"({rows[0]['problems']} NLPs of a seeded Table I r = 0.9 episode, "
                      f"{rows[0]['dense_problems']} of them dense; max dev: first control vs "
