@@ -1,5 +1,6 @@
-"""The exact speed-ups of VPFM-QP give what the plain paths give, bit for bit: the nearest
-pair selection kernel (`robots.nearest_pairs`) and `solve_stack` (`solvers.clarabel_stack`)."""
+"""The exact speed-ups give what the plain paths give, bit for bit: sensing into reused row
+buffers, VPFM-QP's nearest pair selection kernel (`robots.nearest_pairs`) and `solve_stack`
+(`solvers.clarabel_stack`)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from coord.controllers.qp.constraints.barrier import nearest
 from coord.controllers.qp.constraints.robots import nearest_pairs
 from coord.diagnostics.shipped import scenario_file
 from coord.sim import scenarios
-from coord.sim.proximity import point_pairs, sense
+from coord.sim.proximity import RowBuffers, point_pairs, sense
 from solvers.stack import Stack
 
 
@@ -21,6 +22,26 @@ def _world(name: str, overrides: dict, seed: int = 3):
     world = scenarios.build(sc, np.random.default_rng(seed))
     world.dt = sc.dt
     return sc, world
+
+
+def test_sensing_into_reused_buffers_gives_the_rows_of_a_fresh_sense():
+    """Row counts that grow (the buffers are replaced, half again as large) and shrink (kept;
+    only the sensed rows are read): every field equal to a fresh sense's."""
+    buffers = RowBuffers()
+    cases = [("antipodal.toml", {"radius": 0.9}), ("dense_hexagons.toml", {"radius": 0.4}),
+             ("dense_hexagons.toml", {"radius": 0.4, "n_robots": 50, "grid": 8}),
+             ("antipodal.toml", {"radius": 0.9}), ("clear_way.toml", {})]
+    sizes = []
+    for name, overrides in cases:
+        _, world = _world(name, overrides)
+        before = buffers.arrays[0]
+        got, want = sense(world, buffers), sense(world)
+        for field in ("points", "point", "robot", "neighbor", "distance", "closest", "normal"):
+            assert np.array_equal(getattr(got, field), getattr(want, field)), (name, field)
+        grew = len(buffers.arrays[0]) > len(before)
+        assert grew == (before is not buffers.arrays[0])
+        sizes.append((len(want.point), grew))
+    assert [g for _, g in sizes] == [True, True, True, False, False]
 
 
 @pytest.mark.parametrize("name,overrides", [
