@@ -1,14 +1,14 @@
 """coord run on the inputs of recorded runs of the paper's code: Table IV's scene, paired.
 
     python benchmarks/paper_code_beside.py CODE_RUNS.jsonl [--out OURS.jsonl] \\
-        [--experiment scenarios/paper/table4_public_code.toml] [--code-tables]
+        [--experiment scenarios/paper/table4_public_code.toml]
 
 CODE_RUNS.jsonl holds the lines `python benchmarks/paper_code.py --code CHECKOUT runs
 clear_way --set "static attractor=1"` wrote: per seed the user's start and goal the code drew,
 its verdict and first contact. For each, coord runs the experiment's method and settings (its
 grid's first value of every key but `attractors`, which follows the code's `static attractor`)
-with `user_path` set to the code's start and goal; `--code-tables`: the code's tables, 0.65 m
-wide, in place of the paper's 0.6 m. Printed: per seed both outcomes and first contacts, then
+with `user_path` set to the code's start and goal (`table4_public_code_tables.toml`: with the
+code's tables, 0.65 x 0.55). Printed: per seed both outcomes and first contacts, then
 the collision counts with their Wilson 95 % intervals and the discordant pairs with the exact
 two-sided sign test on them (McNemar's exact test).
 """
@@ -26,21 +26,16 @@ from coord import api
 from coord.analysis.metrics import wilson_interval
 
 ROOT = Path(__file__).resolve().parents[1]
-CODE_TABLE_WIDTH = 0.65  # the code's clear-way tables, 0.65 x 0.55 (the paper: 0.6 x 0.55)
 
 
-def settings(experiment: Path, static: bool, code_tables: bool) -> tuple[Path, str, dict]:
+def settings(experiment: Path, static: bool) -> tuple[Path, str, dict]:
     """(scenario file, method, keys) of the experiment for one attractor type."""
     exp = tomllib.loads(experiment.read_text())
     method = exp["methods"][0]
     keys = {k: v[0] for k, v in exp.get("grid", {}).items() if k != "attractors"}
     keys.update(exp.get("method_params", {}).get(method, {}))
     keys["attractors"] = "static" if static else "dynamic"
-    scenario = (experiment.parent / exp["scenario"]).resolve()
-    if code_tables:
-        pieces = tomllib.loads(scenario.read_text())["pieces"]
-        keys["pieces"] = [[CODE_TABLE_WIDTH if w == 0.6 else w, *rest] for w, *rest in pieces]
-    return scenario, method, keys
+    return (experiment.parent / exp["scenario"]).resolve(), method, keys
 
 
 def ours(scenario: Path, method: str, keys: dict, row: dict) -> dict:
@@ -68,7 +63,6 @@ def main() -> None:
     p.add_argument("code_runs", type=Path)
     p.add_argument("--experiment", type=Path,
                    default=ROOT / "scenarios" / "paper" / "table4_public_code.toml")
-    p.add_argument("--code-tables", action="store_true")
     p.add_argument("--out", type=Path)
     a = p.parse_args()
     rows = [json.loads(x) for x in a.code_runs.read_text().splitlines() if x.strip()]
@@ -76,7 +70,7 @@ def main() -> None:
     pairs = []
     for row in rows:
         static = bool(row["set"].get("static attractor", 0))
-        ep = ours(*settings(a.experiment, static, a.code_tables), row)
+        ep = ours(*settings(a.experiment, static), row)
         pairs.append((row, ep))
         print(f"seed {row['seed']:3d}  code {row['outcome']:<10} {row['contact'] or ''}"
               f"  coord {ep['outcome']:<10} {ep['contact'] or ''} at {ep['t_end']:g} s",
