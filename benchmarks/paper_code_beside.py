@@ -17,45 +17,44 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
+from typing import Any
 
-import tomllib
+from scipy.stats import binomtest
 
 from coord import api
 from coord.analysis.metrics import wilson_interval
+from coord.experiments.sweep import load_experiment
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def settings(experiment: Path, static: bool) -> tuple[Path, str, dict]:
-    """(scenario file, method, keys) of the experiment for one attractor type."""
-    exp = tomllib.loads(experiment.read_text())
-    method = exp["methods"][0]
-    keys = {k: v[0] for k, v in exp.get("grid", {}).items() if k != "attractors"}
-    keys.update(exp.get("method_params", {}).get(method, {}))
-    keys["attractors"] = "static" if static else "dynamic"
-    return (experiment.parent / exp["scenario"]).resolve(), method, keys
+def settings(experiment: Path) -> tuple[Any, str, dict]:
+    """(scenario, method, keys) of the experiment: its grid's first value of every key, its
+    method's parameters."""
+    exp, scenario = load_experiment(experiment)
+    method = exp.methods[0]
+    keys = {k: v[0] for k, v in exp.grid.items()}
+    keys.update(exp.method_params.get(method, {}))
+    return api.load_scenario(scenario), method, keys
 
 
-def ours(scenario: Path, method: str, keys: dict, row: dict) -> dict:
-    sc = api.load_scenario(scenario)
-    ep = api.run_episode(sc, method, row["seed"], user_path=[row["user_start"], row["user_goal"]],
-                         **keys)
+def ours(scenario: Any, method: str, keys: dict, row: dict) -> dict:
+    """coord's episode on the code's run `row`: its seed, user path and attractor type."""
+    attractors = "static" if row["set"].get("static attractor", 0) else "dynamic"
+    ep = api.run_episode(scenario, method, row["seed"], **{**keys, "attractors": attractors},
+                         user_path=[row["user_start"], row["user_goal"]])
     contact = None
     if ep.contact is not None:
         kind, a, b = ep.contact
         contact = {"kind": kind, "robot": a, "other": b}
     return {"seed": row["seed"], "outcome": ep.record["outcome"],
-            "t_end": round(ep.record["steps"] * sc.dt, 6), "contact": contact}
+            "t_end": round(ep.record["steps"] * scenario.dt, 6), "contact": contact}
 
 
-def sign_test(b: int, c: int) -> float:
+def sign_p(b: int, c: int) -> float:
     """Two-sided exact p of b against c discordant pairs (binomial, p = 1/2)."""
-    n, k = b + c, min(b, c)
-    if n == 0:
-        return 1.0
-    return min(1.0, 2 * sum(math.comb(n, i) for i in range(k + 1)) / 2 ** n)
+    return 1.0 if b + c == 0 else float(binomtest(b, b + c, 0.5).pvalue)
 
 
 def main() -> None:
@@ -67,10 +66,10 @@ def main() -> None:
     a = p.parse_args()
     rows = [json.loads(x) for x in a.code_runs.read_text().splitlines() if x.strip()]
     rows.sort(key=lambda r: r["seed"])
+    scenario, method, keys = settings(a.experiment)
     pairs = []
     for row in rows:
-        static = bool(row["set"].get("static attractor", 0))
-        ep = ours(*settings(a.experiment, static), row)
+        ep = ours(scenario, method, keys, row)
         pairs.append((row, ep))
         print(f"seed {row['seed']:3d}  code {row['outcome']:<10} {row['contact'] or ''}"
               f"  coord {ep['outcome']:<10} {ep['contact'] or ''} at {ep['t_end']:g} s",
@@ -88,7 +87,7 @@ def main() -> None:
     only_code = sum(c and not m for c, m in zip(code, mine))
     only_ours = sum(m and not c for c, m in zip(code, mine))
     print(f"both {sum(c and m for c, m in zip(code, mine))}, only the code {only_code}, only "
-          f"coord {only_ours}: exact sign test p = {sign_test(only_code, only_ours):.3f}")
+          f"coord {only_ours}: exact sign test p = {sign_p(only_code, only_ours):.3f}")
 
 
 if __name__ == "__main__":

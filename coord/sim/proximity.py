@@ -46,10 +46,9 @@ class RowBuffers:
     the C heap and mapped again every step, such arrays cost more than the rows themselves
     at 200 robots). A `Proximity` sensed into them is valid until the next `sense` into them."""
 
-    def __init__(self) -> None:
-        e = np.empty(0)
-        self.arrays = (np.empty(0, np.int64), np.empty(0, np.int64), np.empty(0, np.int64), e,
-                       np.empty((0, 2)), np.empty((0, 2)))
+    def __init__(self) -> None:  # point, robot, neighbor, distance, closest, normal
+        index = np.empty(0, np.int64)
+        self.arrays = (index, index, index, np.empty(0), np.empty((0, 2)), np.empty((0, 2)))
 
 
 def sense(world: World, buffers: RowBuffers | None = None) -> Proximity:

@@ -75,8 +75,9 @@ class ClearWay(Common):
                              f"[{lo + r:g}, {hi - r:g}] (room {list(self.room)}, radius {r:g})")
         if self.user_path != "drawn" and any(
                 not (x0 + r <= x <= x1 - r and y0 + r <= y <= y1 - r) for x, y in self.user_path):
-            yield "user_path", (f"the user's path leaves the room: {[list(p) for p in self.user_path]}"
-                                f" (room {list(self.room)}, radius {r:g})")
+            path = [list(p) for p in self.user_path]
+            yield "user_path", (f"the user's path leaves the room: {path} (room "
+                                f"{list(self.room)}, radius {r:g})")
         if self.user_y[0] > self.user_y[1]:
             yield "user_y", f"need lo <= hi, got {list(self.user_y)}"
         if abs(self.user_x[1] - self.user_x[0]) < 1e-9:
