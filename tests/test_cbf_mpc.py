@@ -174,6 +174,7 @@ def test_failed_solves_brake_the_robot_and_the_run_goes_on(options):
     ({"max_neighbors": -1}, "max_neighbors"),
     ({"w_pos": 0.0}, "w_pos"),
     ({"w_relax": -1.0}, "w_relax"),
+    ({"plan_check": -1.0}, "plan_check"),
     ({"dt": 0.0}, "dt"),
     ({"nlp_solver": "no_such_nlp_solver"}, "nlp_solver"),
     ({"barrier": "yes"}, "barrier"),

@@ -137,3 +137,67 @@ def test_the_record_says_whether_a_collision_followed_a_failed_solve(who, step, 
     ep = simulate(world, _FailsThenCrashes(who, step), 0.1, 30)
     assert ep.record["outcome"] == "collision"
     assert ep.record.get("contact_after_failed_solve") is expected
+
+
+def _exact_step_violation(ctrl, world: World, pose: np.ndarray, u0: np.ndarray,
+                          w1: float) -> float:
+    """The barrier at k = 1 in shapely's distance: d_m + gamma (omega_1 pos + neg) - h(x_1),
+    h0 the distance now (pos, neg: h0 - d_m split at 0), the wall static."""
+    cfg = ctrl.cfg
+    wall = world.walls[0][0].to_shapely(world.walls[0][1])
+    robot = world.polygons[0]
+    h0 = robot.to_shapely(pose).distance(wall)
+    d1 = robot.to_shapely(pose + world.dt * u0).distance(wall)
+    e = h0 - cfg.margin
+    return max(0.0, cfg.margin + cfg.gamma * (w1 * max(e, 0.0) + min(e, 0.0)) - d1)
+
+
+def test_the_plan_check_measures_the_first_step_in_the_exact_distance():
+    """`plan_check` scores a plan's first step against the barrier in the exact distance:
+    checked against shapely on RTI plans and on plans steered into the wall."""
+    world = _robot_near_a_wall()
+    world.walls[0] = (world.walls[0][0], np.array([-0.6, -0.45, 0.0]))  # just below the path
+    ctrl = make_controller("cbf_mpc", {**FAST, "nlp_solver": "rti", "plan_check": 1e9})
+    ctrl.reset(world, np.random.default_rng(0))
+    positive = 0
+    for k in range(8):
+        pose = world.poses[0].copy()
+        _, ctx = ctrl._prepare(world, 0, {})  # what this step's solve sees
+        cmd = ctrl.command(world, k * world.dt)
+        (call,) = cmd.info.solver_calls
+        prob, z = ctrl.problems[0], ctrl.warm[0]["x"].copy()
+        w1 = float(z[prob.w_idx[0]])
+        assert call["violation"] == pytest.approx(
+            _exact_step_violation(ctrl, world, pose, cmd.velocities[0], w1), abs=1e-9)
+        z[prob.u_idx[0]] = [0.0, -0.8, 0.0]  # straight down, into the wall, at v_max
+        want = _exact_step_violation(ctrl, world, pose, z[prob.u_idx[0]], w1)
+        assert ctrl._step_violation(0, z, ctx) == pytest.approx(want, abs=1e-9)
+        positive += want > 0
+        world.step(cmd.velocities, world.dt)
+    assert positive >= 4  # the steered plans do break the barrier
+
+
+def test_a_plan_failing_the_check_is_a_failed_solve_that_falls_back(monkeypatch):
+    world = _robot_near_a_wall()
+    ctrl = make_controller("cbf_mpc", {**FAST, "nlp_solver": "rti", "plan_check": 0.01,
+                                       "fallback": "tail"})
+    ctrl.reset(world, np.random.default_rng(0))
+    _run(ctrl, world, 2)
+    plan = ctrl.warm[0]["x"][ctrl.problems[0].u_idx]
+    monkeypatch.setattr(type(ctrl), "_step_violation", lambda self, i, z, ctx: 0.02)
+    cmd = ctrl.command(world, 0.2)
+    (call,) = cmd.info.solver_calls
+    assert call["status"] == "BARRIER_VIOLATED" and not call["success"]
+    assert call["violation"] == 0.02 and call["fallback"] == "tail"
+    np.testing.assert_array_equal(cmd.velocities[0], plan[1])
+    monkeypatch.setattr(type(ctrl), "_step_violation", lambda self, i, z, ctx: 0.01)
+    (call,) = ctrl.command(world, 0.3).info.solver_calls  # at the tolerance: taken
+    assert call["success"] and call["status"] == "SOLVED"
+
+
+def test_without_the_plan_check_no_violation_is_computed():
+    world = _robot_near_a_wall()
+    ctrl = make_controller("cbf_mpc", {**FAST, "nlp_solver": "rti"})
+    ctrl.reset(world, np.random.default_rng(0))
+    (call,) = ctrl.command(world, 0.0).info.solver_calls
+    assert "violation" not in call

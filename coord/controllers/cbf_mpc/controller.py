@@ -155,7 +155,7 @@ class CBFMPC(Sensing):
         t_sel = time.perf_counter()
         slots = self._slots(world, i, cache)
         t_sel = time.perf_counter() - t_sel
-        owners = []
+        owners, near = [], []  # near: each active (own piece, obstacle piece at k = 1, h0)
         predicted = cfg.dual_init == "predicted"
         w_hi = np.full(nc, np.inf)  # the largest omega_k <= 1 keeping the guess feasible
         gamma_k = cfg.gamma ** np.arange(1, nc + 1)
@@ -172,6 +172,7 @@ class CBFMPC(Sensing):
             gm[:piece.m], gv[:piece.m] = piece.A, piece.b
             par[b0:b0 + prob.slot_np] = np.concatenate([gm.ravel(), gv, opose, ovel, h0])
             fresh = warm is None or warm["owners"][s] != key
+            near += [(p, piece, opose + self.dt * ovel, h0[p]) for p in range(prob.npc)]
             for p in range(prob.npc):
                 pos, neg = rhs_terms(np, h0[p], cfg.margin)
                 for k in range(1, nc + 1):
@@ -206,7 +207,8 @@ class CBFMPC(Sensing):
         kinds = ["warm", "cold"] if warm is not None and "warm" in prob.solvers else ["cold"]
         attempts = [(kind, dict(self.last_args, lam_x0=lam_x, lam_g0=lam_g) if kind == "warm"
                      else self.last_args) for kind in kinds]
-        return attempts, {"owners": owners, "python_s": py_s, "select_s": t_sel}
+        return attempts, {"owners": owners, "python_s": py_s, "select_s": t_sel,
+                          "near": near, "pose": pose}
 
     def _finish(self, i: int, res: dict, ctx: dict) -> tuple[np.ndarray, dict]:
         """Robot i's command and solver call from its solve result (`pool.run_attempts`)."""
@@ -220,7 +222,11 @@ class CBFMPC(Sensing):
                 "attempts": res["attempts"],
                 "slots": sum(o is not None for o in owners), "slack": 0.0}
         self.pending_build[i] = 0.0
-        if not out.ok:
+        if out.ok and self.cfg.plan_check is not None:
+            call["violation"] = self._step_violation(i, out.x, ctx)
+            if call["violation"] > self.cfg.plan_check:
+                call["status"], call["success"] = "BARRIER_VIOLATED", False
+        if not call["success"]:
             self.warm[i] = None
             self.slot_owner[i] = [-1] * self.k_slots
             plan = self.plan[i]
@@ -237,6 +243,18 @@ class CBFMPC(Sensing):
         self.warm[i] = {"x": z, "lam_x": out.lam_x, "lam_g": out.lam_g, "owners": owners}
         self.plan[i] = z[prob.u_idx[1:]].copy()
         return z[prob.u_idx[0]].copy(), call
+
+    def _step_violation(self, i: int, z: np.ndarray, ctx: dict) -> float:
+        """How far plan z's first step breaks the barrier in the exact distance: the largest
+        d_m + gamma (omega_1 pos + neg) - h(x_1) over the active slots (0 if none)."""
+        cfg, prob = self.cfg, self.problems[i]
+        x1 = ctx["pose"] + self.dt * z[prob.u_idx[0]]  # x_1 = x_0 + dt u_0
+        w1, worst = float(z[prob.w_idx[0]]), 0.0
+        for p, piece, opose, h0 in ctx["near"]:
+            pos, neg = rhs_terms(np, h0, cfg.margin)
+            d = dual_distance(self.pieces[i][p], x1, piece, opose)[0]
+            worst = max(worst, cfg.margin + cfg.gamma * (w1 * pos + neg) - d)
+        return float(worst)
 
     def command(self, world: World, t: float) -> Command:
         if not world.dt:

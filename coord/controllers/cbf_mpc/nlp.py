@@ -107,6 +107,11 @@ class CBFMPCConfig:
     # commands zero (the world's acceleration limits brake it, if it has any); "tail" the next
     # input of its last feasible plan, then the one after while the failures last, zero once
     # the plan has run out (what a receding-horizon controller usually keeps)
+    plan_check: float | None = option(None)  # None: a solve that reports success is taken.
+    # A tolerance [m]: the applied step is checked in the exact distance, and a plan whose
+    # x_1 comes nearer an active slot's predicted obstacle than the barrier's right side at
+    # k = 1 minus this is a failed solve (status BARRIER_VIOLATED: the robot falls back). For
+    # the real-time iteration, whose one QP step keeps the barrier rows only as linearized
 
     def check(self):
         if self.horizon < 1:
@@ -124,6 +129,8 @@ class CBFMPCConfig:
         for name in ("w_ang", "w_terminal", "w_input", "w_rate", "w_relax", "w_soft", "w_dual"):
             if not getattr(self, name) >= 0:
                 yield name, f"must be non-negative, got {getattr(self, name)}"
+        if self.plan_check is not None and not self.plan_check >= 0:
+            yield "plan_check", f"must be non-negative, got {self.plan_check}"
         if self.warm_max_iter < 1:
             yield "warm_max_iter", f"must be at least 1, got {self.warm_max_iter}"
         why = backends.problem(self.nlp_solver)
