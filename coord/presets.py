@@ -18,6 +18,11 @@ rad/s, the acceleration limits, then low-pass 0.75 / 0.25, robots within 0.03 m 
 their targets on which no repulsion acts stopped), and its runtime's acceleration limits (10
 m/s^2, 10 rad/s^2) and angular speed limit (1.5 rad/s for every robot, its parameter files'
 value). The paper's metrics stay (tolerances 0.05 m / 0.05 rad, its starts).
+
+`rti_loose`: CBF-MPC's real-time iteration (one QP per step from the shifted plan) with hpipm
+stopped at loose residuals (1e-1 stationarity, 1e-2 the rest): on `antipodal_10` about 3x
+less time per iteration than IPOPT, its first control 0.085 from a converged solve at the
+median (see coord/controllers/cbf_mpc/README.md).
 """
 
 from __future__ import annotations
@@ -106,4 +111,12 @@ register(Preset(
                       **_CODE_OUTPUT},
     },
     scenario={"accel_max": 10.0, "alpha_max": 10.0, "omega_max": 1.5},
+))
+
+register(Preset(
+    name="rti_loose",
+    doc="CBF-MPC's real-time iteration, its QP (hpipm) stopped at loose residuals",
+    methods={"cbf_mpc": {"nlp_solver": "rti", "solver_options": {"qpsol_options": {"hpipm": {
+        "iter_max": 50, "mode": "speed", "res_g_max": 1e-1, "res_b_max": 1e-2,
+        "res_d_max": 1e-2, "res_m_max": 1e-2}}}}},
 ))

@@ -156,3 +156,19 @@ def test_a_label_names_a_preset_its_explicit_keys_spell_out(tmp_path):
     md = tables.markdown_table("tiny", [group, other], {})
     line = next(x for x in md.splitlines() if "preset" in x)
     assert "DSM (preset=public_code, emergency_gamma=off)" in line
+
+
+def test_rti_loose_labels_its_rows_and_not_those_holding_half_of_it():
+    """A row holding every key of `rti_loose` is labelled by it; a row holding only its
+    nlp_solver (half of its two keys) keeps that key as its label."""
+    ctrl, _ = presets.expand("cbf_mpc", {presets.PRESET_KEY: "rti_loose"})
+    full = {f"cbf_mpc.{k}": v for k, v in presets.strip(ctrl).items()}
+    half = {"cbf_mpc.nlp_solver": "rti"}
+
+    def group(params):
+        config = {k.removeprefix("cbf_mpc."): v for k, v in params.items()}
+        return {"method": "cbf_mpc", "params": params, "agg": {"n": 0},
+                "settings": {"method": "cbf_mpc", "scenario": {}, "config": config}}
+
+    md = tables.markdown_table("tiny", [group(full), group(half), group({})], {})
+    assert "CBF-MPC (preset=rti_loose)" in md and "CBF-MPC (nlp_solver=rti)" in md

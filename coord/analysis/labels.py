@@ -26,7 +26,7 @@ def same_value(a: Any, b: Any) -> bool:
 
 def preset_of(group: dict[str, Any], method: str) -> tuple[str | None, set[str], dict]:
     """The preset a group ran under, named in its params or recognised in its resolved
-    settings (at least half of the preset's values held): (name, the stored keys it covers,
+    settings (more than half of the preset's values held): (name, the stored keys it covers,
     the preset's keys the group departs from -> the group's value)."""
     from coord import presets
 
@@ -42,7 +42,7 @@ def preset_of(group: dict[str, Any], method: str) -> tuple[str | None, set[str],
                    for k, v in ctrl.items()},
                 **{k: (v, have_s.get(k, params.get(k))) for k, v in scen.items()}}
         held = {k for k, (v, got) in want.items() if same_value(got, v)}
-        if name == named or 2 * len(held) >= len(want):
+        if name == named or 2 * len(held) > len(want):
             return name, held, {k: got for k, (v, got) in want.items() if k not in held}
     return None, set(), {}
 
