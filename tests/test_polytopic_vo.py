@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import shapely
 
-import coord.controllers.polytopic_vo as pvo  # registers "polytopic_vo"
 from coord.controllers import make_controller
+from coord.controllers.vo_geometry import pair_vo
 from coord.errors import CoordError
 from coord.sim.geometry import Polygon, rectangle, regular_polygon, transform
 from coord.sim.loop import simulate
@@ -46,7 +46,7 @@ def test_vo_is_exactly_the_set_of_relative_velocities_colliding_within_the_horiz
     assert shapely.Polygon(va).distance(shapely.Polygon(vb)) > M  # apart: a proper cone
     rng = np.random.default_rng(7)
     w = rng.uniform(-2.0, 2.0, (1000, 2))
-    inside, times, cone = pvo.pair_vo(va, vb, w, H, M)
+    inside, times, cone = pair_vo(va, vb, w, H, M)
     dmin = _swept_min_distance(va, vb, w, H)
     oracle = dmin <= M
     assert 0.05 < oracle.mean() < 0.95  # the sample sees both sides
@@ -70,10 +70,10 @@ def test_cone_across_the_atan2_cut_and_nearly_pi_wide_when_close():
     va, vb = _posed(pa, qa), _posed(pb, qb)
     raw = np.arctan2(*(vb[None, :, ::-1] - va[:, None, ::-1]).reshape(-1, 2).T)
     assert raw.max() - raw.min() > np.pi  # the naive extreme angles wrap around
-    right, width = pvo.pair_vo(va, vb, np.zeros((1, 2)), H, M)[2]
+    right, width = pair_vo(va, vb, np.zeros((1, 2)), H, M)[2]
     assert np.mod(np.pi - right, 2 * np.pi) < width < np.pi / 2  # contains pi, narrow
     pa, qa, pb, qb = PAIRS["very close"]
-    assert 0.8 * np.pi < pvo.pair_vo(_posed(pa, qa), _posed(pb, qb), np.zeros((1, 2)), H, M)[2][1] < np.pi
+    assert 0.8 * np.pi < pair_vo(_posed(pa, qa), _posed(pb, qb), np.zeros((1, 2)), H, M)[2][1] < np.pi
 
 
 @pytest.mark.parametrize("gap", [0.05, -0.02])  # within the margin; overlapping
@@ -81,7 +81,7 @@ def test_within_the_margin_the_cone_is_the_approaching_half_plane(gap):
     va = _posed(rectangle(0.4, 0.4), [0, 0, 0])
     vb = _posed(regular_polygon(3, 0.3, np.pi), [0.2 + 0.3 + gap, 0.1, 0])  # vertex toward A
     w = np.random.default_rng(3).uniform(-1, 1, (400, 2))
-    inside, times, cone = pvo.pair_vo(va, vb, w, H, M)
+    inside, times, cone = pair_vo(va, vb, w, H, M)
     assert cone is None
     if gap > 0:  # approaching (first-order distance decrease) is exactly what is blocked
         d0 = shapely.Polygon(va).distance(shapely.Polygon(vb))
@@ -139,7 +139,7 @@ def _brute_force_choice(world, apex, box=0.5, step=0.05, weight=10.0):
     cand = cand[np.hypot(*cand.T) <= world.v_max[0] * (1 + 1e-9)]
     p, s = (vb, 1.0) if apex == "vo" else ((va + vb) / 2, 2.0)
     polys = [_posed(world.polygons[i], world.poses[i]) for i in range(2)]
-    blocked, times, _ = pvo.pair_vo(*polys, s * (cand - p), 10.0, M)
+    blocked, times, _ = pair_vo(*polys, s * (cand - p), 10.0, M)
     d = cand - vdes
     cost = np.hypot(*d.T) + 1e-9 * (vdes[0] * d[:, 1] - vdes[1] * d[:, 0])  # ties: to the right
     if not blocked.all():
@@ -203,7 +203,7 @@ def test_config_errors_raise_coord_error(overrides):
 def test_non_convex_shapes_use_their_hull():
     va, vb = _posed(L_SHAPE, [0, 0, 0]), _posed(L_SHAPE, [1.2, 0.9, np.pi])
     w = np.random.default_rng(5).uniform(-1, 1, (300, 2))
-    inside, _, _ = pvo.pair_vo(va, vb, w, H, M)
+    inside, _, _ = pair_vo(va, vb, w, H, M)
     hull = [np.asarray(shapely.Polygon(v).convex_hull.exterior.coords)[:-1] for v in (va, vb)]
-    np.testing.assert_array_equal(inside, pvo.pair_vo(*hull, w, H, M)[0])
+    np.testing.assert_array_equal(inside, pair_vo(*hull, w, H, M)[0])
     assert np.all(inside[_swept_min_distance(va, vb, w, H) <= M - 0.01])  # conservative
