@@ -201,3 +201,11 @@ def test_without_the_plan_check_no_violation_is_computed():
     ctrl.reset(world, np.random.default_rng(0))
     (call,) = ctrl.command(world, 0.0).info.solver_calls
     assert "violation" not in call
+
+
+def test_the_record_keeps_the_largest_checked_violation_only_when_plans_were_checked():
+    from coord.sim.record import solver_summary
+    call = {"status": "SOLVED", "build_s": 0.0, "solve_s": 0.01, "iterations": 1}
+    assert "violation_max" not in solver_summary([call, call])
+    checked = [{**call, "violation": v} for v in (0.0, 0.03, 0.01)]
+    assert solver_summary(checked)["violation_max"] == 0.03

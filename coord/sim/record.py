@@ -115,7 +115,8 @@ def untimed(record: dict[str, Any]) -> dict[str, Any]:
 def solver_summary(calls: list[dict[str, Any]]) -> dict[str, Any] | None:
     """Per-episode aggregate of a controller's solver calls (dicts with status, build_s,
     solve_s, iterations, slack): counts per status, build total, solve median / p95 / max,
-    iterations median, largest slack; None when the controller made no solver call."""
+    iterations median, largest slack (and the largest `violation` where calls carry one); None
+    when the controller made no solver call."""
     if not calls:
         return None
     statuses: dict[str, int] = {}
@@ -125,6 +126,8 @@ def solver_summary(calls: list[dict[str, Any]]) -> dict[str, Any] | None:
     iters = [c["iterations"] for c in calls if c.get("iterations") is not None]
     slack = [c.get("slack", 0.0) or 0.0 for c in calls]
     ok = ("SOLVED", "SOLVED_INACCURATE")
+    checked = [c["violation"] for c in calls if "violation" in c]  # plans a check scored
+    extra = {"violation_max": float(max(checked))} if checked else {}
     return {
         "calls": len(calls),
         "failures": sum(n for s, n in statuses.items() if s not in ok),
@@ -135,6 +138,7 @@ def solver_summary(calls: list[dict[str, Any]]) -> dict[str, Any] | None:
         "solve_max_s": float(solve.max()),
         "iterations_median": float(np.median(iters)) if iters else None,
         "slack_max": float(max(slack)),
+        **extra,
     }
 
 
