@@ -1,5 +1,6 @@
 """The compiled kernels' numba caches follow the sources they inline: the DS kernel's
-(`coord/controllers/ds/fields.py`) and sensing's (`coord/sim/point_queries.py`).
+(`coord/controllers/ds/fields.py`) and sensing's (`coord/sim/point_queries.py`), and every
+other cached function calling compiled code of another module.
 
 numba keys a cached function on its own file only; the kernel inlines the paper's equations
 from another file, sensing the point-to-polygon query, so without a key over those sources an
@@ -83,3 +84,47 @@ def test_the_key_covers_the_kernel_and_the_equations_it_inlines():
     # the switches' values are compiled in as constants: their file is stamped as well
     assert [Path(f).name for f in kernel.STAMPED_SOURCES] == [
         "combinations.py", "fields.py", "kernel.py", "switches.py"]
+
+
+def _compiled_callees(dispatcher, seen: set) -> set:
+    """The numba functions `dispatcher` calls (by global or closure name), transitively."""
+    from numba.core.dispatcher import Dispatcher
+
+    f = dispatcher.py_func
+    names = set(f.__code__.co_names) | set(f.__code__.co_freevars)
+    scope = dict(f.__globals__)
+    scope.update(zip(f.__code__.co_freevars, (c.cell_contents for c in f.__closure__ or ())))
+    out = set()
+    for name in names:
+        v = scope.get(name)
+        if isinstance(v, Dispatcher) and v not in seen:
+            seen.add(v)
+            out |= {v} | _compiled_callees(v, seen)
+    return out
+
+
+def test_every_cached_function_inlining_another_module_is_stamped():
+    """A cached numba function that calls compiled code of another file must hold a stamp
+    of those sources in its closure (`coord.sim.cache_key`); found by walking every module."""
+    import importlib
+    import pkgutil
+
+    from numba.core.dispatcher import Dispatcher
+
+    import coord
+
+    unstamped, stamped = [], 0
+    for info in pkgutil.walk_packages(coord.__path__, "coord."):
+        if info.name.endswith("__main__"):
+            continue
+        mod = importlib.import_module(info.name)
+        for name, v in vars(mod).items():
+            if not (isinstance(v, Dispatcher) and v.py_func.__module__ == mod.__name__
+                    and type(v._cache).__name__ != "NullCache"):  # cache=True
+                continue
+            others = {c.py_func.__module__ for c in _compiled_callees(v, set())} - {mod.__name__}
+            if others and v.py_func.__closure__ is None:
+                unstamped.append(f"{mod.__name__}.{name} inlines {sorted(others)}")
+            stamped += bool(others)
+    assert not unstamped
+    assert stamped >= 5  # the DS kernel, robot and wall sensing, the world's two kernels

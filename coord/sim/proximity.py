@@ -84,7 +84,7 @@ def obstacle_rows(world: World, pts: np.ndarray) -> tuple[np.ndarray, ...]:
     parts = []
     if world.walls:
         ea, eb = wall_edges(world)
-        parts.append(_wall_rows(pts, owner, ea, eb, r_sen))
+        parts.append(_WALL_ROWS(pts, owner, ea, eb, r_sen))
     if world.user is not None:
         c = np.asarray(world.user.position, float)
         rel = pts - c
@@ -102,7 +102,7 @@ def obstacle_rows(world: World, pts: np.ndarray) -> tuple[np.ndarray, ...]:
             normal[order])
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(nogil=True)  # compiled only into the stamped entry point below
 def _wall_rows(pts, owner, ea, eb, r_sen):  # pragma: no cover
     n_w, n_p = ea.shape[0], pts.shape[0]
     point = np.empty(n_w * n_p, np.int64)
@@ -182,9 +182,10 @@ def _robot_rows(body, owner, cstart, cos, sin, poses, body_a, body_b, circumradi
     return pts, n_rows, out
 
 
-def _stamped_entry(stamp: str):
-    """`_robot_rows`' cached entry point; its closure holds `stamp`, a hash of the sources it
-    inlines (`coord.sim.cache_key`), so an edit of any of them recompiles it."""
+def _stamped_entries(stamp: str):
+    """`_robot_rows`' and `_wall_rows`' cached entry points; their closures hold `stamp`, a
+    hash of the sources they inline (`coord.sim.cache_key`), so an edit of any of them
+    recompiles them."""
 
     @numba.njit(cache=True, nogil=True)
     def robot_rows(body, owner, cstart, cos, sin, poses, body_a, body_b, circumradius, r_sen,
@@ -193,7 +194,12 @@ def _stamped_entry(stamp: str):
         return _robot_rows(body, owner, cstart, cos, sin, poses, body_a, body_b, circumradius,
                            r_sen, out)
 
-    return robot_rows
+    @numba.njit(cache=True, nogil=True)
+    def wall_rows(pts, owner, ea, eb, r_sen):  # pragma: no cover
+        stamp  # noqa: B018 - a closure variable, so part of numba's cache key
+        return _wall_rows(pts, owner, ea, eb, r_sen)
+
+    return robot_rows, wall_rows
 
 
 def point_pairs(prox: Proximity) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
@@ -235,4 +241,4 @@ def user_pairs(world: World) -> tuple[np.ndarray, ...]:
             c + user.radius * normal[keep], normal[keep])
 
 
-_ROBOT_ROWS = _stamped_entry(sources_stamp(inlined_sources(__name__)))
+_ROBOT_ROWS, _WALL_ROWS = _stamped_entries(sources_stamp(inlined_sources(__name__)))

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
+from coord.sim.cache_key import inlined_sources, sources_stamp
 from coord.sim.geometry import (
     Polygon,
     PolygonSet,
@@ -70,7 +71,7 @@ def _accel_rows(xi, previous, dv_max, domega_max):  # pragma: no cover
                                                   p[2], dv_max, domega_max)
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(nogil=True)  # compiled only into the stamped entry points below
 def _target_errors(poses, targets):  # pragma: no cover
     n = poses.shape[0]
     d, a = np.empty(n), np.empty(n)
@@ -80,7 +81,7 @@ def _target_errors(poses, targets):  # pragma: no cover
     return d, a
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(nogil=True)  # compiled only into the stamped entry points below
 def _integrate(command, velocities, poses, v_max, omega_max, dv_max, domega_max, external,
                hold, dt):  # pragma: no cover
     """`World.step` on all robots: the speed limits, then the acceleration limits, the
@@ -187,7 +188,7 @@ class World:
 
     def target_errors(self) -> tuple[np.ndarray, np.ndarray]:
         """Position error [m] and absolute wrapped orientation error [rad] per robot."""
-        return _target_errors(self.poses, np.asarray(self.targets, float))
+        return _TARGET_ERRORS(self.poses, np.asarray(self.targets, float))
 
     def converged(self) -> np.ndarray:
         """(N,) robots within the position and orientation tolerances of their targets."""
@@ -209,7 +210,30 @@ class World:
         command = np.ascontiguousarray(command, dtype=float)
         ext = _NO_EXTERNAL if external is None else np.ascontiguousarray(external, float)
         held = _NO_HOLD if hold is None else np.ascontiguousarray(hold, np.bool_)
-        self.velocities, self.poses, self.last_limit_excess, moved = _integrate(
+        self.velocities, self.poses, self.last_limit_excess, moved = _INTEGRATE(
             command, np.ascontiguousarray(self.velocities, float), self.poses, self.v_max,
             self.omega_max, self.accel_max * dt, self.alpha_max * dt, ext, held, dt)
         return moved
+
+
+def _stamped_entries(stamp: str):
+    """`_target_errors`' and `_integrate`'s cached entry points; their closures hold `stamp`,
+    a hash of the sources they inline (`coord.sim.cache_key`), so an edit of any of them
+    recompiles them."""
+
+    @numba.njit(cache=True, nogil=True)
+    def target_errors(poses, targets):  # pragma: no cover
+        stamp  # noqa: B018 - a closure variable, so part of numba's cache key
+        return _target_errors(poses, targets)
+
+    @numba.njit(cache=True, nogil=True)
+    def integrate(command, velocities, poses, v_max, omega_max, dv_max, domega_max, external,
+                  hold, dt):  # pragma: no cover
+        stamp  # noqa: B018 - a closure variable, so part of numba's cache key
+        return _integrate(command, velocities, poses, v_max, omega_max, dv_max, domega_max,
+                          external, hold, dt)
+
+    return target_errors, integrate
+
+
+_TARGET_ERRORS, _INTEGRATE = _stamped_entries(sources_stamp(inlined_sources(__name__)))
