@@ -155,7 +155,7 @@ class CBFMPC(Sensing):
         t_sel = time.perf_counter()
         slots = self._slots(world, i, cache)
         t_sel = time.perf_counter() - t_sel
-        owners, near = [], []  # near: each active (own piece, obstacle piece at k = 1, h0)
+        owners, near = [], []  # near (`plan_check`): (own piece, obstacle piece at k = 1, h0)
         predicted = cfg.dual_init == "predicted"
         w_hi = np.full(nc, np.inf)  # the largest omega_k <= 1 keeping the guess feasible
         gamma_k = cfg.gamma ** np.arange(1, nc + 1)
@@ -172,7 +172,8 @@ class CBFMPC(Sensing):
             gm[:piece.m], gv[:piece.m] = piece.A, piece.b
             par[b0:b0 + prob.slot_np] = np.concatenate([gm.ravel(), gv, opose, ovel, h0])
             fresh = warm is None or warm["owners"][s] != key
-            near += [(p, piece, opose + self.dt * ovel, h0[p]) for p in range(prob.npc)]
+            if cfg.plan_check is not None:
+                near += [(p, piece, opose + self.dt * ovel, h0[p]) for p in range(prob.npc)]
             for p in range(prob.npc):
                 pos, neg = rhs_terms(np, h0[p], cfg.margin)
                 for k in range(1, nc + 1):
