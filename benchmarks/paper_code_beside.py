@@ -3,9 +3,10 @@
     python benchmarks/paper_code_beside.py CODE_RUNS.jsonl [--out OURS.jsonl] \\
         [--experiment scenarios/paper/table4_public_code.toml]
 
-CODE_RUNS.jsonl holds the lines `python benchmarks/paper_code.py --code CHECKOUT runs
-clear_way --set "static attractor=1"` wrote: per seed the user's start and goal the code drew,
-its verdict and first contact. For each, coord runs the experiment's method and settings (its
+CODE_RUNS.jsonl (e.g. results/paper_code_runs.jsonl; lines of other scenes are skipped) holds
+the lines `python benchmarks/paper_code.py --code CHECKOUT runs clear_way --set "static
+attractor=1"` wrote: per seed the user's start and goal the code drew, its verdict and first
+contact. For each, coord runs the experiment's method and settings (its
 grid's first value of every key but `attractors`, which follows the code's `static attractor`)
 with `user_path` set to the code's start and goal (`table4_public_code_tables.toml`: with the
 code's tables, 0.65 x 0.55). Printed: per seed both outcomes and first contacts, then
@@ -65,6 +66,7 @@ def main() -> None:
     p.add_argument("--out", type=Path)
     a = p.parse_args()
     rows = [json.loads(x) for x in a.code_runs.read_text().splitlines() if x.strip()]
+    rows = [r for r in rows if r["scene"] == "clear_way"]  # other scenes' runs are skipped
     rows.sort(key=lambda r: r["seed"])
     scenario, method, keys = settings(a.experiment)
     pairs = []
