@@ -110,8 +110,8 @@ class CBFMPCConfig:
     plan_check: float | None = option(None)  # None: a solve that reports success is taken.
     # A tolerance [m]: the applied step is checked in the exact distance, and a plan whose
     # x_1 comes nearer an active slot's predicted obstacle than the barrier's right side at
-    # k = 1 minus this is a failed solve (status BARRIER_VIOLATED: the robot falls back). For
-    # the real-time iteration, whose one QP step keeps the barrier rows only as linearized
+    # k = 1 minus this is a failed solve (status BARRIER_VIOLATED: the robot falls back). Meant
+    # for the real-time iteration, whose one QP step keeps the barrier rows only as linearized.
 
     def check(self):
         if self.horizon < 1:
