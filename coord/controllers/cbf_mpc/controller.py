@@ -38,7 +38,7 @@ import numpy as np
 
 from coord.controllers.base import Command, StepInfo, register
 from coord.controllers.cbf_mpc.dual import Piece, dual_distance
-from coord.controllers.cbf_mpc.nlp import CBFMPCConfig, cached_problem, rhs_terms
+from coord.controllers.cbf_mpc.nlp import CBFMPCConfig, barrier_rhs, cached_problem, rhs_terms
 from coord.controllers.cbf_mpc.pool import SolvePool, run_attempts, worker_count
 from coord.controllers.cbf_mpc.sensing import Sensing
 from coord.errors import CoordError
@@ -252,9 +252,8 @@ class CBFMPC(Sensing):
         x1 = ctx["pose"] + self.dt * z[prob.u_idx[0]]  # x_1 = x_0 + dt u_0
         w1, worst = float(z[prob.w_idx[0]]), 0.0
         for p, piece, opose, h0 in ctx["near"]:
-            pos, neg = rhs_terms(np, h0, cfg.margin)
             d = dual_distance(self.pieces[i][p], x1, piece, opose)[0]
-            worst = max(worst, cfg.margin + cfg.gamma * (w1 * pos + neg) - d)
+            worst = max(worst, barrier_rhs(np, h0, cfg.margin, cfg.gamma, w1) - d)
         return float(worst)
 
     def command(self, world: World, t: float) -> Command:

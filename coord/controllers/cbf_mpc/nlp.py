@@ -2,8 +2,7 @@
 
 Thirugnanam, Zeng, Sreenath, "Safety-critical control and planning for obstacle avoidance
 between polytopes with control barrier functions", ICRA 2022 (arXiv 2109.12313; the VPFM
-paper's [14]), adapted to decentralized omni-directional polygon robots: every robot solves
-its own NLP.
+paper's [14]), adapted to decentralized omni-directional polygon robots, one NLP each.
 
 Robot i, horizon N, barrier steps k = 1..N_c, inputs u_k = (vx, vy, omega)_k world frame:
 
@@ -210,8 +209,7 @@ class _Problem:
                                                    pose, opose + k * dt * ovel)
                         # omega_k relaxes only the decay of a positive h0 - d_m; inside the
                         # margin the recovery h_k >= gamma^k h_0 is kept as is (rhs_terms)
-                        pos, neg = rhs_terms(ca, h0[p], cfg.margin)
-                        rhs = cfg.margin + cfg.gamma ** k * (wk * pos + neg)
+                        rhs = barrier_rhs(ca, h0[p], cfg.margin, cfg.gamma ** k, wk)
                         rows.append((("bar", s, p, k), ca.vertcat(hd - rhs + sk, eq, nrm),
                                      [False, True, True, False]))  # eq: equalities if active
                         cost += cfg.w_dual * (ca.sumsqr(lam) + ca.sumsqr(mu))
@@ -274,16 +272,19 @@ class _Problem:
 
 
 def rhs_terms(ca, h0, margin: float):
-    """(max(h0 - d_m, 0), min(h0 - d_m, 0)): the barrier's right side is
-    d_m + gamma^k (omega_k pos + neg). The relaxation omega_k >= 0 scales only a positive
-    h0 - d_m, where omega_k < 1 loosens the decay toward h_k >= d_m. Inside the margin
-    (h0 < d_m) it would loosen by omega_k > 1, without bound: at omega_k = d_m / (gamma^k
-    (d_m - h0)) the right side is 0, which lam = mu = 0 satisfy, so the barrier vanished and
-    robots that had come within the margin could close the last gap (the collisions of the
-    dense antipodal runs). There the row is d_m - gamma^k (d_m - h0) > 0 instead: the distance
-    is brought back toward the margin at the rate gamma, never relaxed."""
+    """(max(h0 - d_m, 0), min(h0 - d_m, 0)) of `barrier_rhs`. omega_k >= 0 scales only a
+    positive h0 - d_m (omega_k < 1 loosens the decay toward h_k >= d_m). Inside the margin it
+    would loosen by omega_k > 1 without bound (at omega_k = d_m / (gamma^k (d_m - h0)) the
+    right side is 0, which lam = mu = 0 satisfy: robots within the margin could close the last
+    gap); there the row is d_m - gamma^k (d_m - h0) > 0, brought back at the rate gamma."""
     e = h0 - margin
     return ca.fmax(e, 0), ca.fmin(e, 0)
+
+
+def barrier_rhs(ca, h0, margin: float, gamma_k, omega_k):
+    """The barrier's right side at step k, d_m + gamma^k (omega_k pos + neg) (`rhs_terms`)."""
+    pos, neg = rhs_terms(ca, h0, margin)
+    return margin + gamma_k * (omega_k * pos + neg)
 
 
 PROBLEM_CACHE: dict[tuple, _Problem] = {}
